@@ -1,0 +1,3 @@
+from qftlab.cli import main
+
+raise SystemExit(main())
