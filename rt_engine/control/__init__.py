@@ -1,0 +1,1 @@
+"""Controllers as data (discrete-time blocks) and the voltage laws of the paper."""

@@ -1,0 +1,1 @@
+"""Physical models: building, MR damper, actuator, compensator, ground motions."""
