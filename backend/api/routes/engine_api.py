@@ -1,0 +1,97 @@
+"""The engine API (contracts.md §3): engine tokens only."""
+
+from __future__ import annotations
+
+import numpy as np
+from fastapi import APIRouter, Query, Request, Response
+from starlette.concurrency import run_in_threadpool
+
+from backend.api.deps import EngineDep, HubDep, SessionDep
+from backend.api.routes.runs import run_status
+from backend.crud import engines as crud
+from backend.schemas.lab import (
+    AbortAnswer,
+    ClaimAnswer,
+    ClaimRecord,
+    EngineClaim,
+    EngineFinish,
+    EngineHeartbeat,
+    EngineRegister,
+    EngineRegistered,
+    EngineStart,
+    SamplesAnswer,
+)
+
+router = APIRouter(prefix="/engine", tags=["engine"])
+
+
+def _actor(p, eng=None) -> str:
+    return f"engine:{eng.name}" if eng is not None else p.actor
+
+
+@router.post("/register", response_model=EngineRegistered)
+def register(session: SessionDep, p: EngineDep, body: EngineRegister):
+    eng = crud.register(session, body.name, [r.model_dump() for r in body.rigs], p.token.id,
+                        f"engine:{body.name}")
+    return EngineRegistered(engine_id=eng.id)
+
+
+@router.post("/claim", response_model=ClaimAnswer, responses={204: {"description": "nothing to run"}})
+def claim(request: Request, session: SessionDep, p: EngineDep, body: EngineClaim):
+    eng = crud.own_engine(session, body.engine_id, p.token.id)
+    got = crud.claim(session, eng, _actor(p, eng))
+    if got is None:
+        return Response(status_code=204)
+    run, rec = got
+    request.app.state.watchdog.touch(run.id)
+    return ClaimAnswer(run_id=run.id, spec=run.spec,
+                       record=ClaimRecord(name=rec.name, dt=rec.dt,
+                                          accel_g=np.frombuffer(rec.accel_g, dtype="<f8").tolist()))
+
+
+@router.post("/heartbeat", response_model=AbortAnswer)
+def heartbeat(request: Request, session: SessionDep, hub: HubDep, p: EngineDep, body: EngineHeartbeat):
+    eng = crud.own_engine(session, body.engine_id, p.token.id)
+    abort, reason, run = crud.heartbeat(session, eng, body.run_id, body.progress, body.step, p.token.id)
+    if run is not None:
+        request.app.state.watchdog.touch(run.id)
+        hub.publish_status(run.id, run_status(run))
+    return AbortAnswer(abort=abort, reason=reason)
+
+
+@router.post("/runs/{run_id}/start")
+def start(request: Request, session: SessionDep, hub: HubDep, p: EngineDep, run_id: int, body: EngineStart):
+    run = crud.own_run(session, run_id, p.token.id)
+    run = crud.start(session, run, body.snapshot, body.n_steps, body.channels, _actor(p))
+    request.app.state.watchdog.touch(run.id)
+    hub.publish_status(run.id, run_status(run))
+    return {}
+
+
+@router.post("/runs/{run_id}/samples", response_model=SamplesAnswer,
+             openapi_extra={"requestBody": {"required": True, "content": {"application/octet-stream": {
+                 "schema": {"type": "string", "format": "binary"}}}}})
+async def samples(request: Request, hub: HubDep, p: EngineDep, run_id: int,
+                  start: int = Query(..., ge=0, description="row index of the first row")):
+    """Raw little-endian float64 rows (n x N_CHANNELS); idempotent by ``start``."""
+    body = await request.body()
+
+    def work():
+        with request.app.state.sessionmaker() as session:
+            run = crud.own_run(session, run_id, p.token.id)
+            new, at = crud.store_samples(session, run, start, body)
+            abort, reason = crud._abort_answer(run)
+            return new, at, run.stored_until, abort, reason, run.spec.get("dt")
+
+    new, at, stored_until, abort, reason, dt = await run_in_threadpool(work)
+    request.app.state.watchdog.touch(run_id)
+    hub.publish_samples(run_id, at, new, dt)
+    return SamplesAnswer(abort=abort, reason=reason, stored_until=stored_until)
+
+
+@router.post("/runs/{run_id}/finish")
+def finish(request: Request, session: SessionDep, hub: HubDep, p: EngineDep, run_id: int, body: EngineFinish):
+    run = crud.own_run(session, run_id, p.token.id)
+    run = crud.finish(session, run, body, _actor(p))
+    hub.publish_end(run.id, run_status(run))
+    return {}

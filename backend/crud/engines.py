@@ -1,0 +1,224 @@
+"""The engine side (contracts.md §3): register, claim, heartbeat, start, samples, finish; and the
+watchdog marking runs whose engine went silent as failed."""
+
+from __future__ import annotations
+
+from datetime import timedelta
+
+import numpy as np
+from sqlalchemy import select, update
+from sqlalchemy.dialects import postgresql, sqlite
+from sqlalchemy.orm import Session
+
+from backend.core.db import utcnow
+from backend.crud.audit import audit
+from backend.crud.errors import Conflict, Forbidden, Invalid, NotFound
+from backend.models import Engine, Record, Rig, Run, RunIndices, RunSignalChunk, RunState
+from backend.models.runs import FINAL_STATES
+from rt_engine.channels import CHANNEL_NAMES, N_CHANNELS
+
+ROW_BYTES = 8 * N_CHANNELS
+LOST_REASON = "engine heartbeat lost"
+
+
+def register(session: Session, name: str, rigs: list[dict], token_id: int, actor: str) -> Engine:
+    """Create the engine or, for a known name, take it over (new rigs, this token)."""
+    eng = session.scalar(select(Engine).where(Engine.name == name))
+    if eng is None:
+        eng = Engine(name=name, token_id=token_id)
+        session.add(eng)
+    eng.token_id = token_id
+    eng.last_seen = utcnow()
+    eng.rigs.clear()
+    session.flush()
+    for r in rigs:
+        eng.rigs.append(Rig(name=r["name"], kind=r["kind"], hardware=r["hardware"], limits=r["limits"]))
+    session.flush()
+    audit(session, actor, "engine.register", f"engine:{eng.id}",
+          {"name": name, "rigs": [r["name"] for r in rigs]})
+    session.commit()
+    return eng
+
+
+def own_engine(session: Session, engine_id: int, token_id: int) -> Engine:
+    eng = session.get(Engine, engine_id)
+    if eng is None:
+        raise NotFound(f"engine {engine_id} not found (register first)")
+    if eng.token_id != token_id:
+        raise Forbidden(f"engine {engine_id} is registered with another token")
+    return eng
+
+
+def own_run(session: Session, run_id: int, token_id: int) -> Run:
+    run = session.get(Run, run_id)
+    if run is None:
+        raise NotFound(f"run {run_id} not found")
+    eng = session.get(Engine, run.engine_id) if run.engine_id else None
+    if eng is None or eng.token_id != token_id:
+        raise Forbidden(f"run {run_id} was not claimed by an engine of this token")
+    return run
+
+
+def claim(session: Session, eng: Engine, actor: str) -> tuple[Run, Record] | None:
+    """Take the next queued run for one of the engine's rigs (priority desc, id asc), or None.
+
+    Postgres: ``SELECT ... FOR UPDATE SKIP LOCKED`` so concurrent engines skip each other's rows.
+    SQLite (one writer): an atomic compare-and-set ``UPDATE ... WHERE state='queued'``.
+    """
+    rigs = [r.name for r in eng.rigs]
+    eng.last_seen = utcnow()
+    q = (select(Run.id).where(Run.state == RunState.queued.value, Run.rig.in_(rigs))
+         .order_by(Run.priority.desc(), Run.id).limit(1))
+    pg = session.get_bind().dialect.name == "postgresql"
+    for _ in range(20):
+        run_id = session.scalar(q.with_for_update(skip_locked=True) if pg else q)
+        if run_id is None:
+            session.commit()
+            return None
+        now = utcnow()
+        res = session.execute(update(Run).where(Run.id == run_id, Run.state == RunState.queued.value)
+                              .values(state=RunState.running.value, engine_id=eng.id, claimed_at=now,
+                                      last_heartbeat=now))
+        if res.rowcount == 1:
+            break
+        session.rollback()
+    else:
+        return None
+    audit(session, actor, "run.claim", f"run:{run_id}", {"engine_id": eng.id})
+    session.commit()
+    run = session.get(Run, run_id)
+    session.refresh(run)
+    return run, session.get(Record, run.spec.get("record_id")) or session.scalar(
+        select(Record).where(Record.name == run.record))
+
+
+def _abort_answer(run: Run) -> tuple[bool, str | None]:
+    if run.state in FINAL_STATES:
+        return True, run.reason or f"run is {run.state}"
+    if run.abort_requested:
+        return True, run.reason or "e-stop"
+    return False, None
+
+
+def heartbeat(session: Session, eng: Engine, run_id: int | None, progress: float, step: int,
+              token_id: int) -> tuple[bool, str | None, Run | None]:
+    now = utcnow()
+    eng.last_seen = now
+    run = None
+    if run_id is not None:
+        run = own_run(session, run_id, token_id)
+        if run.state == RunState.running.value:
+            run.last_heartbeat, run.progress, run.step = now, progress, step
+    session.commit()
+    if run is None:
+        return False, None, None
+    abort, reason = _abort_answer(run)
+    return abort, reason, run
+
+
+def start(session: Session, run: Run, snapshot: dict, n_steps: int, channels: list[str], actor: str) -> Run:
+    if list(channels) != list(CHANNEL_NAMES):
+        raise Invalid(("body", "channels"), f"channels must be exactly {list(CHANNEL_NAMES)}")
+    if run.state != RunState.running.value:
+        raise Conflict(f"run {run.id} is {run.state}, not running")
+    now = utcnow()
+    run.snapshot, run.n_steps, run.started_at, run.last_heartbeat = snapshot, n_steps, now, now
+    audit(session, actor, "run.start", f"run:{run.id}", {"n_steps": n_steps})
+    session.commit()
+    return run
+
+
+def _insert_ignore(session: Session, values: dict) -> bool:
+    dialect = session.get_bind().dialect.name
+    mod = postgresql if dialect == "postgresql" else sqlite
+    stmt = mod.insert(RunSignalChunk).values(**values).on_conflict_do_nothing()
+    return session.execute(stmt).rowcount == 1
+
+
+def store_samples(session: Session, run: Run, start_row: int, body: bytes) -> tuple[np.ndarray, int]:
+    """Store a chunk (idempotent by start); returns (the new rows, contiguous stored_until).
+
+    Rows before ``stored_until`` are already stored: a resent or overlapping chunk keeps only its
+    new tail, so nothing is duplicated.
+    """
+    if start_row < 0:
+        raise Invalid(("query", "start"), "must be >= 0")
+    if len(body) % ROW_BYTES:
+        raise Invalid(("body",), f"{len(body)} bytes is not a whole number of rows of {N_CHANNELS} float64")
+    rows = np.frombuffer(body, dtype="<f8").reshape(-1, N_CHANNELS)
+    skip = max(0, run.stored_until - start_row)
+    new = rows[skip:]
+    start_row += skip
+    inserted = False
+    if len(new):
+        inserted = _insert_ignore(session, {"run_id": run.id, "start": start_row, "n": len(new),
+                                            "data": new.tobytes()})
+    now = utcnow()
+    if inserted:
+        cur = run.stored_until
+        for s, n in session.execute(select(RunSignalChunk.start, RunSignalChunk.n).where(
+                RunSignalChunk.run_id == run.id, RunSignalChunk.start >= cur).order_by(RunSignalChunk.start)):
+            if s > cur:
+                break
+            cur = max(cur, s + n)
+        session.execute(update(Run).where(Run.id == run.id).values(
+            n_stored=Run.n_stored + len(new), stored_until=cur,
+            last_heartbeat=now if run.state == RunState.running.value else Run.last_heartbeat))
+    elif run.state == RunState.running.value:
+        run.last_heartbeat = now
+    session.commit()
+    session.refresh(run)
+    return (new if inserted else rows[:0]), start_row
+
+
+def finish(session: Session, run: Run, body, actor: str) -> Run:
+    if run.state in FINAL_STATES:
+        raise Conflict(f"run {run.id} is already {run.state}")
+    now = utcnow()
+    reason = body.reason
+    if body.state == "completed" and run.stored_until < body.n_samples:
+        reason = (reason + "; " if reason else "") + (
+            f"only {run.stored_until} of {body.n_samples} samples stored contiguously")
+    res = session.execute(update(Run).where(Run.id == run.id, Run.state == RunState.running.value).values(
+        state=body.state, reason=reason if body.state != "aborted" or reason else run.reason,
+        trip_step=body.trip_step, telemetry=body.telemetry, finished_at=now,
+        progress=1.0 if body.state == "completed" else run.progress))
+    if res.rowcount != 1:
+        session.rollback()
+        raise Conflict(f"run {run.id} is not running")
+    if body.indices:
+        existing = session.get(RunIndices, run.id)
+        if existing:
+            existing.indices = body.indices
+        else:
+            session.add(RunIndices(run_id=run.id, indices=body.indices))
+    audit(session, actor, "run.finish", f"run:{run.id}", {"state": body.state, "n_samples": body.n_samples})
+    session.commit()
+    session.refresh(run)
+    return run
+
+
+def mark_lost(session: Session, run_ids: list[int], timeout: float) -> list[int]:
+    """Fail the given running runs whose DB heartbeat is older than ``timeout`` s; never re-queue."""
+    if not run_ids:
+        return []
+    cutoff = utcnow() - timedelta(seconds=timeout)
+    failed = []
+    for rid in run_ids:
+        res = session.execute(update(Run).where(Run.id == rid, Run.state == RunState.running.value,
+                                                Run.last_heartbeat < cutoff)
+                              .values(state=RunState.failed.value, reason=LOST_REASON, finished_at=utcnow()))
+        if res.rowcount == 1:
+            audit(session, "backend", "run.fail", f"run:{rid}", {"reason": LOST_REASON})
+            failed.append(rid)
+    session.commit()
+    return failed
+
+
+def running_heartbeats(session: Session) -> dict[int, object]:
+    q = select(Run.id, Run.last_heartbeat).where(Run.state == RunState.running.value)
+    return dict(session.execute(q).all())
+
+
+def engine_state(eng: Engine, timeout: float) -> str:
+    return "online" if eng.last_seen >= utcnow() - timedelta(seconds=timeout) else "offline"

@@ -1,0 +1,127 @@
+"""The FastAPI application: ``create_app(settings)`` (no engine or DB at import time).
+
+Start-up is explicit: migrate (``alembic upgrade head``), seed (built-in records, the first
+admin: its random password is printed once), then serve; a background task fails runs whose
+engine stopped heartbeating.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import sys
+from pathlib import Path
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import FileResponse, JSONResponse
+from fastapi.staticfiles import StaticFiles
+from starlette.concurrency import run_in_threadpool
+
+from backend.api.main import api_router
+from backend.core.config import Settings
+from backend.core.db import make_engine, make_sessionmaker, run_migrations
+from backend.crud.errors import CrudError, Invalid
+from backend.crud.records import seed_builtin_records
+from backend.crud.users import ensure_first_admin
+from backend.live import LiveHub
+from backend.watchdog import Watchdog
+
+__all__ = ["create_app", "prepare_database", "plotly_js_path"]
+
+
+def plotly_js_path() -> Path:
+    import plotly
+
+    return Path(plotly.__file__).resolve().parent / "package_data" / "plotly.min.js"
+
+
+def _err(e: dict) -> dict:
+    loc = [x if isinstance(x, int | str) else str(x) for x in e.get("loc", ())]
+    return {"loc": loc, "msg": str(e.get("msg", "")), "type": str(e.get("type", ""))}
+
+
+def _readable(errors: list[dict]) -> str:
+    return "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in errors)
+
+
+def prepare_database(settings: Settings, engine=None, announce=None):
+    """Migrate, seed the built-in records and the first admin; returns the engine."""
+    engine = engine or make_engine(settings.database_url)
+    if settings.APPLY_MIGRATIONS:
+        run_migrations(engine)
+    sm = make_sessionmaker(engine)
+    with sm() as session:
+        try:
+            seed_builtin_records(session)
+        except ImportError as exc:   # the ground-motion loader is not installed
+            (announce or _stderr)(f"warning: built-in records not seeded ({exc})")
+        pw = ensure_first_admin(session, settings.FIRST_ADMIN, settings.FIRST_ADMIN_PASSWORD,
+                                settings.SCRYPT_N)
+    if pw is not None:
+        shown = pw if settings.FIRST_ADMIN_PASSWORD is None else "(the FIRST_ADMIN_PASSWORD you set)"
+        (announce or _stderr)(f"first start: created admin user '{settings.FIRST_ADMIN}' with password "
+                              f"{shown} -- log in at the web page or POST /api/v1/auth/token; "
+                              "this is shown once")
+    return engine
+
+
+def _stderr(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def create_app(settings: Settings | None = None, engine=None, announce=None) -> FastAPI:
+    """Build the app. ``engine``: an existing SQLAlchemy engine (tests pass one per schema)."""
+    settings = settings or Settings()
+    engine = prepare_database(settings, engine, announce)
+    hub = LiveHub(settings.LIVE_RATE_HZ, settings.LIVE_WINDOW_S)
+    sm = make_sessionmaker(engine)
+    watchdog = Watchdog(sm, hub, settings.ENGINE_HEARTBEAT_TIMEOUT)
+
+    @contextlib.asynccontextmanager
+    async def lifespan(app: FastAPI):
+        async def loop():
+            while True:
+                await asyncio.sleep(settings.WATCHDOG_INTERVAL)
+                try:
+                    await run_in_threadpool(watchdog.check)
+                except Exception as exc:  # noqa: BLE001 - a DB hiccup must not stop the watchdog
+                    _stderr(f"watchdog: {type(exc).__name__}: {exc}")
+
+        task = asyncio.create_task(loop())
+        try:
+            yield
+        finally:
+            task.cancel()
+
+    from qftlab import __version__
+
+    app = FastAPI(title="qftlab", version=__version__, lifespan=lifespan,
+                  description="Remote real-time hybrid testing lab (QFT-controlled MR damper). "
+                              "REST under /api/v1; see docs/backend.md.")
+    app.state.settings, app.state.engine, app.state.sessionmaker = settings, engine, sm
+    app.state.hub, app.state.watchdog = hub, watchdog
+
+    @app.exception_handler(RequestValidationError)
+    async def _validation(request: Request, exc: RequestValidationError):
+        errors = [_err(e) for e in exc.errors()]
+        return JSONResponse({"detail": _readable(errors), "errors": errors}, status_code=422)
+
+    @app.exception_handler(CrudError)
+    async def _crud(request: Request, exc: CrudError):
+        if isinstance(exc, Invalid):
+            errors = [{"loc": list(exc.loc), "msg": exc.msg, "type": "value_error"}]
+            return JSONResponse({"detail": _readable(errors), "errors": errors}, status_code=422)
+        return JSONResponse({"detail": str(exc)}, status_code=exc.status)
+
+    app.include_router(api_router, prefix="/api/v1")
+
+    @app.get("/vendor/plotly.min.js", include_in_schema=False)
+    def plotly_js():
+        return FileResponse(plotly_js_path(), media_type="application/javascript",
+                            headers={"Cache-Control": "public, max-age=86400"})
+
+    front = settings.frontend_dir
+    if front.is_dir():
+        app.mount("/", StaticFiles(directory=front, html=True), name="frontend")
+    return app

@@ -1,0 +1,73 @@
+"""Engines and their rigs, ground-motion records, QFT designs."""
+
+from __future__ import annotations
+
+from datetime import datetime
+
+from sqlalchemy import (
+    JSON,
+    Boolean,
+    DateTime,
+    Float,
+    ForeignKey,
+    Integer,
+    LargeBinary,
+    String,
+    UniqueConstraint,
+)
+from sqlalchemy.orm import Mapped, mapped_column, relationship
+
+from backend.core.db import utcnow
+from backend.models.base import Base
+
+
+class Engine(Base):
+    __tablename__ = "engines"
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    name: Mapped[str] = mapped_column(String(100), unique=True)
+    token_id: Mapped[int | None] = mapped_column(ForeignKey("api_tokens.id", ondelete="SET NULL"),
+                                                 nullable=True)
+    registered_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow)
+    last_seen: Mapped[datetime] = mapped_column(DateTime, default=utcnow)
+    rigs: Mapped[list[Rig]] = relationship(back_populates="engine", cascade="all, delete-orphan",
+                                           lazy="selectin", order_by="Rig.id")
+
+
+class Rig(Base):
+    __tablename__ = "rigs"
+    __table_args__ = (UniqueConstraint("engine_id", "name"),)
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    engine_id: Mapped[int] = mapped_column(ForeignKey("engines.id", ondelete="CASCADE"), index=True)
+    name: Mapped[str] = mapped_column(String(100), index=True)
+    kind: Mapped[str] = mapped_column(String(32), default="virtual")
+    hardware: Mapped[bool] = mapped_column(Boolean, default=False)
+    limits: Mapped[dict] = mapped_column(JSON, default=dict)
+    engine: Mapped[Engine] = relationship(back_populates="rigs")
+
+
+class Record(Base):
+    """A ground motion (built-in or uploaded); ``accel_g`` is the unscaled record as float64 bytes."""
+
+    __tablename__ = "records"
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    name: Mapped[str] = mapped_column(String(100), unique=True)
+    source: Mapped[str] = mapped_column(String(16))        # "builtin" | "upload"
+    filename: Mapped[str] = mapped_column(String(300), default="")
+    dt: Mapped[float] = mapped_column(Float)
+    npts: Mapped[int] = mapped_column(Integer)
+    pga_g: Mapped[float] = mapped_column(Float)
+    accel_g: Mapped[bytes] = mapped_column(LargeBinary)
+    uploaded_by: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    created_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow)
+
+
+class Design(Base):
+    __tablename__ = "designs"
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    name: Mapped[str] = mapped_column(String(200))
+    auto: Mapped[bool] = mapped_column(Boolean, default=False)
+    description: Mapped[dict] = mapped_column(JSON)
+    result: Mapped[dict] = mapped_column(JSON)
+    controller_tf: Mapped[dict | None] = mapped_column(JSON, nullable=True)
+    created_by: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    created_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow)

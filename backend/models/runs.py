@@ -1,0 +1,83 @@
+"""Experiments (a spec or a batch), runs, their signal chunks and indices."""
+
+from __future__ import annotations
+
+import enum
+from datetime import datetime
+
+from sqlalchemy import JSON, Boolean, DateTime, Float, ForeignKey, Index, Integer, LargeBinary, String
+from sqlalchemy.orm import Mapped, mapped_column
+
+from backend.core.db import utcnow
+from backend.models.base import Base
+
+
+class RunState(enum.StrEnum):
+    queued = "queued"
+    running = "running"
+    completed = "completed"
+    failed = "failed"
+    aborted = "aborted"
+    cancelled = "cancelled"
+
+
+FINAL_STATES = {RunState.completed, RunState.failed, RunState.aborted, RunState.cancelled}
+
+
+class Experiment(Base):
+    __tablename__ = "experiments"
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    name: Mapped[str] = mapped_column(String(200), default="")
+    request: Mapped[dict] = mapped_column(JSON)     # the body as posted
+    created_by: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    created_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow)
+
+
+class Run(Base):
+    __tablename__ = "runs"
+    __table_args__ = (Index("ix_runs_queue", "state", "priority", "id"),)
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    experiment_id: Mapped[int] = mapped_column(ForeignKey("experiments.id", ondelete="CASCADE"), index=True)
+    state: Mapped[str] = mapped_column(String(16), default=RunState.queued.value, index=True)
+    priority: Mapped[int] = mapped_column(Integer, default=0)
+    record: Mapped[str] = mapped_column(String(100), index=True)
+    controller: Mapped[str] = mapped_column(String(32), index=True)
+    rig: Mapped[str] = mapped_column(String(100))
+    mode: Mapped[str] = mapped_column(String(16))
+    hardware: Mapped[bool] = mapped_column(Boolean, default=False)
+    spec: Mapped[dict] = mapped_column(JSON)
+    snapshot: Mapped[dict | None] = mapped_column(JSON, nullable=True)
+    n_steps: Mapped[int] = mapped_column(Integer, default=0)
+    step: Mapped[int] = mapped_column(Integer, default=0)
+    progress: Mapped[float] = mapped_column(Float, default=0.0)
+    stored_until: Mapped[int] = mapped_column(Integer, default=0)   # contiguous samples from row 0
+    n_stored: Mapped[int] = mapped_column(Integer, default=0)       # all rows stored (gaps included)
+    engine_id: Mapped[int | None] = mapped_column(ForeignKey("engines.id", ondelete="SET NULL"),
+                                                  nullable=True)
+    created_by: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    created_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow)
+    claimed_at: Mapped[datetime | None] = mapped_column(DateTime, nullable=True)
+    started_at: Mapped[datetime | None] = mapped_column(DateTime, nullable=True)
+    finished_at: Mapped[datetime | None] = mapped_column(DateTime, nullable=True)
+    last_heartbeat: Mapped[datetime | None] = mapped_column(DateTime, nullable=True)
+    abort_requested: Mapped[bool] = mapped_column(Boolean, default=False)
+    reason: Mapped[str | None] = mapped_column(String(500), nullable=True)
+    trip_step: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    telemetry: Mapped[dict | None] = mapped_column(JSON, nullable=True)
+
+
+class RunSignalChunk(Base):
+    """``n`` sample rows from row ``start``: little-endian float64, row-major n x N_CHANNELS."""
+
+    __tablename__ = "run_signal_chunks"
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"), primary_key=True)
+    start: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=False)
+    n: Mapped[int] = mapped_column(Integer)
+    data: Mapped[bytes] = mapped_column(LargeBinary)
+
+
+class RunIndices(Base):
+    __tablename__ = "run_indices"
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"), primary_key=True)
+    indices: Mapped[dict] = mapped_column(JSON)
+    created_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow)

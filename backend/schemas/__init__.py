@@ -1,0 +1,1 @@
+"""Pydantic API schemas (kept apart from the tables in backend.models)."""

@@ -1,0 +1,158 @@
+// Admin: users and their tokens, engine tokens, rigs and their limits, the audit log.
+
+import * as api from "../api.js";
+import { field, fmt, fmtTime, h, select, showFieldErrors, toast } from "../dom.js";
+
+export const title = "Admin";
+
+const ROLES = ["viewer", "operator", "admin"];
+let els = {};
+
+export async function render(root, route, session) {
+  if (!session.hasRole("admin")) {
+    root.append(h("h1", {}, "Admin"), h("p", { class: "error" }, "This page needs the admin role."));
+    return;
+  }
+  els = { users: h("div", { id: "users" }), rigs: h("div", { id: "rigs" }), audit: h("div", { id: "audit" }), secret: h("div", { id: "new-token", "aria-live": "polite" }) };
+  root.append(h("h1", {}, "Admin"),
+    h("div", { class: "row" },
+      h("section", { class: "card", "aria-labelledby": "u-h" }, h("h2", { id: "u-h" }, "Users and tokens"), els.secret, els.users, newUserForm()),
+      h("section", { class: "card", "aria-labelledby": "r-h" }, h("h2", { id: "r-h" }, "Engines, rigs and limits"), els.rigs, engineTokenForm())),
+    h("section", { class: "card", "aria-labelledby": "a-h" }, h("h2", { id: "a-h" }, "Audit log"), auditFilter(), els.audit));
+  await Promise.all([drawUsers(), drawRigs(), drawAudit()]);
+}
+
+function showSecret(what, tok) {
+  els.secret.replaceChildren(h("div", { class: "banner ok" }, `${what} (shown once — copy it now): `, h("code", { id: "token-value" }, tok.token),
+    tok.expires_at ? ` · expires ${fmtTime(tok.expires_at)}` : ""));
+}
+
+async function drawUsers() {
+  const users = api.listOf(await api.get("/users", { limit: 1000 })).data;
+  els.users.replaceChildren(h("div", { class: "table-wrap" }, h("table", { id: "users-table" },
+    h("thead", {}, h("tr", {}, h("th", {}, "user"), h("th", {}, "role"), h("th", {}, "active"), h("th", {}, "created"), h("th", {}, "API token"))),
+    h("tbody", {}, users.map((u) => {
+      const role = select(ROLES, u.role);
+      role.setAttribute("aria-label", `role of ${u.username}`);
+      role.addEventListener("change", () => patchUser(u, { role: role.value }));
+      const active = h("input", { type: "checkbox", checked: u.is_active, "aria-label": `${u.username} active` });
+      active.addEventListener("change", () => patchUser(u, { is_active: active.checked }));
+      const tokBtn = h("button", { type: "button", class: "small", onclick: async () => {
+        try {
+          showSecret(`API token for ${u.username}`, await api.post(`/users/${u.id}/tokens`, { name: "from admin page" }));
+          drawAudit();
+        } catch (e) {
+          toast(`Token creation failed: ${e.message}`);
+        }
+      } }, "New token");
+      return h("tr", {}, h("td", {}, u.username, u.full_name ? h("small", { class: "help" }, u.full_name) : null), h("td", {}, role),
+        h("td", {}, active), h("td", {}, fmtTime(u.created_at)), h("td", {}, tokBtn));
+    })))),
+  revokeForm());
+}
+
+async function patchUser(u, body) {
+  try {
+    await api.patch(`/users/${u.id}`, body);
+    toast(`Updated ${u.username}.`, "info");
+    drawAudit();
+  } catch (e) {
+    toast(`Update failed: ${e.message}`);
+    drawUsers();
+  }
+}
+
+function revokeForm() {
+  const id = field("Revoke token id", h("input", { type: "number", min: "1", step: "1" }), { name: "token_id" });
+  const form = h("form", { class: "inline-fields", id: "revoke-form" }, id.wrap, h("button", { type: "submit", class: "danger" }, "Revoke"));
+  form.addEventListener("submit", async (ev) => {
+    ev.preventDefault();
+    try {
+      await api.del(`/tokens/${Number(id.input.value)}`);
+      showFieldErrors(form, {});
+      toast(`Token ${id.input.value} revoked.`, "info");
+      drawAudit();
+    } catch (e) {
+      showFieldErrors(form, { token_id: e.status === 422 ? Object.values(e.fieldErrors()).join("; ") || e.message : e.message });
+    }
+  });
+  return form;
+}
+
+function newUserForm() {
+  const name = field("User name", h("input", { type: "text", autocomplete: "off" }), { name: "username" });
+  const pass = field("Password", h("input", { type: "password", autocomplete: "new-password" }), { name: "password", help: "at least 8 characters" });
+  const role = field("Role", select(ROLES, "viewer"), { name: "role" });
+  const full = field("Full name", h("input", { type: "text" }), { name: "full_name" });
+  const general = h("p", { class: "error" });
+  const form = h("form", { id: "new-user-form", novalidate: true }, h("h3", {}, "New user"),
+    h("div", { class: "inline-fields" }, name.wrap, pass.wrap, role.wrap, full.wrap), general, h("button", { type: "submit", class: "primary" }, "Create user"));
+  form.addEventListener("submit", async (ev) => {
+    ev.preventDefault();
+    general.textContent = "";
+    try {
+      await api.post("/users", { username: name.input.value.trim(), password: pass.input.value, role: role.input.value, full_name: full.input.value });
+      showFieldErrors(form, {});
+      form.reset();
+      await Promise.all([drawUsers(), drawAudit()]);
+    } catch (e) {
+      const rest = e.status === 422 ? showFieldErrors(form, e.fieldErrors()) : { "": e.message };
+      general.textContent = Object.values(rest).join("; ");
+    }
+  });
+  return form;
+}
+
+function engineTokenForm() {
+  const name = field("Engine name", h("input", { type: "text", value: "engine" }), { name: "name" });
+  const form = h("form", { class: "inline-fields", id: "engine-token-form" }, name.wrap, h("button", { type: "submit" }, "New engine token"));
+  form.addEventListener("submit", async (ev) => {
+    ev.preventDefault();
+    try {
+      showSecret("Engine token", await api.post("/engines/tokens", { name: name.input.value }));
+      drawAudit();
+    } catch (e) {
+      showFieldErrors(form, e.status === 422 ? e.fieldErrors() : { name: e.message });
+    }
+  });
+  return h("div", {}, h("h3", {}, "Add an engine"), h("p", { class: "muted" }, "An engine token reaches only the engine API; start the engine with it on the lab PC."), form);
+}
+
+async function drawRigs() {
+  const engines = api.listOf(await api.get("/engines")).data;
+  if (!engines.length) {
+    els.rigs.replaceChildren(h("p", { class: "muted" }, "No engine has registered yet."));
+    return;
+  }
+  els.rigs.replaceChildren(...engines.map((e) => h("div", {},
+    h("h3", {}, `${e.name} `, h("span", { class: `badge ${e.state}` }, e.state), h("small", { class: "help" }, `last seen ${fmtTime(e.last_seen)}`)),
+    e.rigs.map((r) => h("details", { class: "rig" }, h("summary", {}, `${r.name} — ${r.kind}${r.hardware ? ", hardware" : ""}`),
+      Object.keys(r.limits || {}).length
+        ? h("table", {}, h("thead", {}, h("tr", {}, h("th", {}, "limit"), h("th", { class: "num" }, "value"))),
+          h("tbody", {}, Object.entries(r.limits).map(([k, v]) => h("tr", {}, h("td", {}, k.replaceAll("_", " ")), h("td", { class: "num" }, typeof v === "number" ? fmt(v, 4) : JSON.stringify(v))))))
+        : h("p", { class: "muted" }, "no limits advertised"))))));
+}
+
+const auditState = { action: "", skip: 0 };
+function auditFilter() {
+  const act = field("Action", h("input", { type: "text", placeholder: "e.g. run.abort" }), { name: "action" });
+  act.input.addEventListener("change", () => {
+    auditState.action = act.input.value.trim();
+    auditState.skip = 0;
+    drawAudit();
+  });
+  return h("div", { class: "toolbar" }, act.wrap);
+}
+
+async function drawAudit() {
+  const res = await api.get("/audit", { limit: 50, skip: auditState.skip, action: auditState.action });
+  const { data, count } = api.listOf(res);
+  els.audit.replaceChildren(h("div", { class: "table-wrap" }, h("table", { id: "audit-table" },
+    h("thead", {}, h("tr", {}, h("th", {}, "when"), h("th", {}, "who"), h("th", {}, "action"), h("th", {}, "target"), h("th", {}, "detail"))),
+    h("tbody", {}, data.map((a) => h("tr", {}, h("td", {}, fmtTime(a.at)), h("td", {}, a.actor), h("td", {}, a.action), h("td", {}, a.target),
+      h("td", {}, h("code", {}, JSON.stringify(a.detail)))))))),
+  h("div", { class: "toolbar" },
+    h("button", { type: "button", disabled: auditState.skip === 0, onclick: () => { auditState.skip = Math.max(0, auditState.skip - 50); drawAudit(); } }, "‹ newer"),
+    h("span", { class: "muted" }, `${count ? auditState.skip + 1 : 0}–${auditState.skip + data.length} of ${count}`),
+    h("button", { type: "button", disabled: auditState.skip + 50 >= count, onclick: () => { auditState.skip += 50; drawAudit(); } }, "older ›")));
+}

@@ -1,0 +1,188 @@
+// Schedule an experiment (contracts.md §2): record (built-in or upload with preview), scale,
+// controller/law or a saved QFT design, rig, mode, Ts, duration; batch records x controllers;
+// envelope-check verdict for hardware rigs; 422 messages beside their fields.
+
+import * as api from "../api.js";
+import { field, fmt, h, select, showFieldErrors, toast } from "../dom.js";
+import { go } from "../main.js";
+import { layout, plot } from "../plots.js";
+import { parseRecordFile } from "../records.js";
+
+export const title = "Schedule";
+
+const CONTROLLERS = [
+  ["clipped-qft", "clipped QFT (Eq 39)"],
+  ["model-qft", "model-based QFT (Eq 50)"],
+  ["passive-off", "passive off (0 V)"],
+  ["passive-on", "passive on (5 V)"],
+  ["uncontrolled", "uncontrolled (no damper)"],
+];
+
+let els = {};
+
+function recordOption(r) {
+  return [r.name, `${r.name} — PGA ${fmt(r.pga_g)} g, ${fmt(r.duration)} s (${r.source === "builtin" ? "built-in" : "upload"})`];
+}
+
+export async function render(root, route, session) {
+  const [recs, engines, designs] = await Promise.all([
+    api.get("/records"), api.get("/engines").catch(() => ({ data: [] })), api.get("/designs").catch(() => ({ data: [] })),
+  ]);
+  const records = api.listOf(recs).data;
+  const rigs = new Map();
+  for (const e of api.listOf(engines).data) for (const r of e.rigs) if (!rigs.has(r.name)) rigs.set(r.name, { ...r, online: e.state === "online" });
+  if (!rigs.has("virtual")) rigs.set("virtual", { name: "virtual", kind: "virtual", hardware: false, limits: {}, online: false });
+  const designList = api.listOf(designs).data;
+  const pre = route.query;
+
+  els = {};
+  const recSel = select(records.map(recordOption), records.some((r) => r.name === "elcentro") ? "elcentro" : records[0]?.name);
+  const rec = field("Ground-motion record", recSel, { name: "record", help: "PGA and duration are of the unscaled record" });
+  const up = field("…or upload an AT2/CSV file", h("input", { type: "file", accept: ".at2,.AT2,.csv,.txt" }), { name: "file", help: "CSV: time [s], acceleration [g]" });
+  const scale = field("Scale", h("input", { type: "number", step: "0.05", min: "0", value: "0.4" }), { name: "scale", help: "the paper scales every record by 0.4" });
+  const ctrl = field("Controller", select(CONTROLLERS, pre.get("controller") || "clipped-qft"), { name: "controller" });
+  const design = field("Saved QFT design", select([["", "— the paper's controller —"], ...designList.map((d) => [d.id, `#${d.id} ${d.name}`])], pre.get("design") || ""), { name: "design_id", help: "replaces the controller of a QFT law" });
+  const sc = field("Scale factor SC", h("input", { type: "number", step: "any", value: "175.1" }), { name: "law.sc" });
+  const sign = field("Feedback sign", select([["-1", "−1 (negative feedback)"], ["1", "+1"]], "-1"), { name: "law.feedback_sign" });
+  const coupling = h("input", { type: "checkbox", id: "law-coupling", checked: true });
+  const couplingWrap = h("div", { class: "field", dataset: { field: "law.coupling" } },
+    h("span", { class: "check" }, coupling, h("label", { for: "law-coupling" }, "include the floor-2 coupling terms (c12, k12)")), h("span", { class: "field-error" }));
+  const rig = field("Rig", select([...rigs.values()].map((r) => [r.name, `${r.name} (${r.kind}${r.hardware ? ", hardware" : ""}${r.online ? "" : ", no engine online"})`]), "virtual"), { name: "rig" });
+  const mode = field("Mode", select([["fast", "fast (as fast as possible)"], ["realtime", "real time (paced)"]], "fast"), { name: "mode", help: "hardware rigs always run in real time" });
+  const dt = field("Loop step Ts [s]", h("input", { type: "number", step: "0.0001", min: "0", value: "0.0005" }), { name: "dt", help: "RK4: must be ≤ 8e-4 s" });
+  const dur = field("Duration [s]", h("input", { type: "number", step: "any", min: "0", placeholder: "whole record" }), { name: "duration" });
+  const name = field("Experiment name", h("input", { type: "text", placeholder: "optional" }), { name: "name" });
+  const prio = field("Priority", h("input", { type: "number", step: "1", value: "0" }), { name: "priority", help: "higher runs first" });
+
+  const batchRecs = h("div", { class: "batch-records" }, records.map((r) => h("label", { class: "check" }, h("input", { type: "checkbox", value: r.name, name: "batch-record" }), `${r.name}`)));
+  const batchCtrls = h("div", { class: "batch-controllers" }, CONTROLLERS.map(([v, t]) => h("label", { class: "check" }, h("input", { type: "checkbox", value: v, name: "batch-controller" }), t)));
+  const batchCount = h("p", { class: "muted", id: "batch-count" });
+  const envelope = h("div", { id: "envelope", "aria-live": "polite" });
+  const general = h("div", { id: "form-errors", class: "error", role: "alert" });
+  const result = h("div", { id: "schedule-result", "aria-live": "polite" });
+  const watch = h("input", { type: "checkbox", id: "watch-live", checked: true });
+  const submit = h("button", { type: "submit", class: "primary", id: "queue-btn" }, "Queue experiment");
+  const previewDiv = h("div", { class: "plot", id: "record-preview", hidden: true, role: "img", "aria-label": "uploaded record preview" });
+  const canOperate = session.hasRole("operator");
+
+  const form = h("form", { id: "schedule-form", novalidate: true },
+    h("div", { class: "cols-2" },
+      h("fieldset", {}, h("legend", {}, "Ground motion"), rec.wrap, up.wrap, previewDiv, scale.wrap),
+      h("fieldset", {}, h("legend", {}, "Control"), ctrl.wrap, design.wrap, h("div", { class: "inline-fields" }, sc.wrap, sign.wrap), couplingWrap),
+      h("fieldset", {}, h("legend", {}, "Rig and timing"), rig.wrap, mode.wrap, h("div", { class: "inline-fields" }, dt.wrap, dur.wrap), envelope),
+      h("fieldset", {}, h("legend", {}, "Batch (records × controllers)"),
+        h("p", { class: "muted" }, "Tick several to queue one run per combination; unticked means the choice above."),
+        h("div", { class: "inline-fields" }, h("div", { class: "field", dataset: { field: "batch.records" } }, h("strong", {}, "Records"), batchRecs, h("span", { class: "field-error" })),
+          h("div", { class: "field", dataset: { field: "batch.controllers" } }, h("strong", {}, "Controllers"), batchCtrls, h("span", { class: "field-error" }))),
+        batchCount, h("div", { class: "inline-fields" }, name.wrap, prio.wrap))),
+    general,
+    h("div", { class: "toolbar" }, submit, h("label", { class: "check" }, watch, "watch the first run live"),
+      canOperate ? null : h("span", { class: "warn" }, "Your role is viewer: queueing needs operator.")),
+    result);
+  submit.disabled = !canOperate;
+
+  let upload = null; // {upload_id, name} once uploaded
+  up.input.addEventListener("change", async () => {
+    const f = up.input.files[0];
+    upload = null;
+    showFieldErrors(form, {});
+    if (!f) return;
+    const text = await f.text();
+    let parsed;
+    try {
+      parsed = parseRecordFile(f.name, text);
+    } catch (e) {
+      showFieldErrors(form, { file: e.message });
+      return;
+    }
+    previewDiv.hidden = false;
+    const t = parsed.accel_g.map((_, i) => i * parsed.dt);
+    plot(previewDiv, [{ type: "scatter", mode: "lines", x: t, y: parsed.accel_g, name: f.name, line: { width: 1 }, hovertemplate: "%{y:.4f} g at %{x:.2f} s<extra></extra>" }],
+      layout(`${f.name}: PGA ${fmt(parsed.pga_g)} g, ${fmt(parsed.duration)} s, dt ${parsed.dt} s`, "time [s]", "acceleration [g] (unscaled)"));
+    try {
+      const fd = new FormData();
+      fd.append("file", f, f.name);
+      const r = await api.request("POST", "/records", { body: fd });
+      upload = { upload_id: r.id, name: r.name };
+      recSel.append(h("option", { value: `upload:${r.id}` }, recordOption(r)[1]));
+      recSel.value = `upload:${r.id}`;
+    } catch (e) {
+      if (e.status === 422) showFieldErrors(form, { file: Object.values(e.fieldErrors()).join("; ") || e.message });
+      else toast(`Upload failed: ${e.message}`);
+    }
+  });
+
+  const updateBatch = () => {
+    const nr = form.querySelectorAll("input[name=batch-record]:checked").length;
+    const nc = form.querySelectorAll("input[name=batch-controller]:checked").length;
+    batchCount.textContent = nr || nc ? `${Math.max(1, nr) * Math.max(1, nc)} runs will be queued.` : "One run will be queued.";
+  };
+  form.addEventListener("change", updateBatch);
+  updateBatch();
+
+  const updateEnvelope = async () => {
+    const r = rigs.get(rig.input.value);
+    envelope.replaceChildren();
+    if (!r || !r.hardware) {
+      mode.input.disabled = false;
+      return;
+    }
+    mode.input.value = "realtime";
+    mode.input.disabled = true;
+    envelope.append(h("p", { class: "muted" }, "Hardware rig: checking the pre-run envelope…"));
+    try {
+      const v = await api.post("/experiments/check", spec());
+      envelope.replaceChildren(h("div", { class: `banner ${v.ok ? "ok" : "error"}`, id: "envelope-verdict" },
+        v.ok ? "Envelope check passed: the predicted response stays inside the rig limits." : `Envelope check failed: ${(v.violations || []).map((x) => x.message || JSON.stringify(x)).join("; ") || v.reason || "limits exceeded"}`));
+    } catch (e) {
+      envelope.replaceChildren(h("div", { class: "banner error", id: "envelope-verdict" }, `Envelope check unavailable: ${e.message}`));
+    }
+  };
+  rig.input.addEventListener("change", updateEnvelope);
+
+  function spec() {
+    const num = (inp) => (inp.value.trim() === "" ? null : Number(inp.value));
+    const recVal = recSel.value.startsWith("upload:") ? { upload_id: Number(recSel.value.slice(7)) } : recSel.value;
+    const s = {
+      record: recVal,
+      scale: num(scale.input),
+      controller: ctrl.input.value,
+      law: { sc: num(sc.input), feedback_sign: Number(sign.input.value), coupling: coupling.checked },
+      rig: rig.input.value,
+      mode: mode.input.value,
+      dt: num(dt.input),
+      duration: num(dur.input),
+    };
+    if (design.input.value) s.design_id = Number(design.input.value);
+    return s;
+  }
+
+  form.addEventListener("submit", async (ev) => {
+    ev.preventDefault();
+    general.textContent = "";
+    result.replaceChildren();
+    showFieldErrors(form, {});
+    const body = { ...spec(), name: name.input.value.trim(), priority: Number(prio.input.value || 0) };
+    const br = [...form.querySelectorAll("input[name=batch-record]:checked")].map((c) => c.value);
+    const bc = [...form.querySelectorAll("input[name=batch-controller]:checked")].map((c) => c.value);
+    if (br.length || bc.length) body.batch = { records: br, controllers: bc };
+    submit.disabled = true;
+    try {
+      const exp = await api.post("/experiments", body);
+      result.replaceChildren(h("div", { class: "banner ok" }, `Queued experiment #${exp.id}: `,
+        exp.run_ids.map((id, i) => [i ? ", " : "", h("a", { href: `#/live/${id}` }, `run #${id}`)])));
+      if (watch.checked && exp.run_ids.length) go(`#/live/${exp.run_ids[0]}`);
+    } catch (e) {
+      if (e.status === 422) {
+        const rest = showFieldErrors(form, e.fieldErrors());
+        const msgs = Object.entries(rest).map(([k, m]) => (k ? `${k}: ${m}` : m));
+        general.textContent = msgs.join("; ");
+      } else general.textContent = e.message;
+    } finally {
+      submit.disabled = !canOperate;
+    }
+  });
+
+  root.append(h("h1", {}, "Schedule an experiment"), h("div", { class: "card" }, form));
+  if (upload) recSel.value = `upload:${upload.upload_id}`;
+}

@@ -1,0 +1,510 @@
+"""The run executor: one experiment on one rig, paced or fast, with safety and telemetry.
+
+Threads of a run:
+
+- **loop** (``_loop``): the fixed-step loop. Absolute deadlines ``t0 + (k-1)*Ts`` on
+  ``time.monotonic_ns`` (sleep, then spin the last ``spin_us``); ``rig.step`` writes the sample
+  row straight into a preallocated slot of a bounded ring; the safety monitor checks it; the
+  e-stop event is checked every step. No I/O (besides the rig's own), no logging.
+- **writer** (``_writer``): every 20 ms drains the ring to the run's spill file (raw float64
+  rows, append only) -- so every sample is on local disk whatever the backend does.
+- **sender** (``_sender``, backend runs only): uploads the spill file's rows to the backend in
+  chunks from ``stored_until`` (idempotent by ``start``), heartbeats, and turns an abort answer
+  into the e-stop event. A slow or absent backend only makes the upload lag.
+
+The same executor serves ``qftlab engine --run`` (no uploader) and backend-driven runs.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import dataclasses
+import enum
+import gc
+import json
+import math
+import os
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from rt_engine.channels import CHANNEL_NAMES, N_CHANNELS, csv_header
+from rt_engine.rigs.base import Rig, RigSetup, RigTrip
+from rt_engine.safety import EnvelopeError, Limits, SafetyMonitor, Trip, envelope_violations
+from rt_engine.telemetry import StepTelemetry
+
+__all__ = ["RunState", "RtOptions", "RunResult", "RunExecutor", "apply_rt", "SpecError", "PreparedRun",
+           "prepare_run", "predict", "MODES"]
+
+ROW_BYTES = N_CHANNELS * 8
+CHUNK_S = 0.020
+MODES = ("fast", "realtime")
+SPEC_KEYS = {"record", "scale", "controller", "controller_tf", "design_id", "law", "rig", "mode", "dt",
+             "duration", "limits", "realism"}
+MAX_DURATION_S = 600.0
+
+
+class SpecError(ValueError):
+    """An invalid experiment spec (docs/contracts.md section 2); names the field."""
+
+
+@dataclass
+class PreparedRun:
+    """An experiment ready to execute: effective params, ground acceleration at the loop step
+    (``n_steps + 1`` values), effective limits, mode, the parameter snapshot, and the uncontrolled
+    reference used by J1/J2."""
+
+    spec: dict
+    params: object   # SimulationParams
+    record: object   # GroundMotion
+    ag: np.ndarray
+    n_steps: int
+    limits: Limits
+    mode: str
+    snapshot: dict
+    reference: np.ndarray | None = None
+    envelope: dict | None = None
+
+    def indices(self, signals: np.ndarray) -> dict:
+        from rt_engine.indices import compute_indices
+
+        ref = None if self.reference is None else self.reference[: len(signals)]
+        return compute_indices(signals, ref, self.params)
+
+
+def predict(params, ag: np.ndarray) -> np.ndarray:
+    """The virtual rig's signals for ``params`` and ``ag`` (the core's compiled loop)."""
+    from rt_engine.hybrid import Stepper
+
+    st = Stepper(params, ag)
+    out = np.empty((len(ag), N_CHANNELS))
+    out[0] = st.initial_row
+    st.run(out[1:])
+    return out
+
+
+def prepare_run(spec: dict, rig: Rig, record=None, envelope: bool = True) -> PreparedRun:
+    """Validate a spec for ``rig`` and prepare it (contract section 2).
+
+    Parameters
+    ----------
+    spec : dict
+        The experiment spec.
+    rig : Rig
+        The rig it runs on: its hard limits bound ``spec["limits"]``; hardware rigs are forced to
+        ``realtime`` and get the pre-run envelope check.
+    record : GroundMotion, optional
+        The record (from the backend's claim answer); default: ``load_record(spec["record"])``.
+    envelope : bool
+        Run the envelope check on hardware rigs.
+
+    Raises
+    ------
+    SpecError, ParamsError, LimitsError, RecordError
+        Bad input, naming the field.
+    EnvelopeError
+        The virtual-rig prediction exceeds the rig's limits.
+    """
+    from rt_engine.model.ground_motion import load_record
+    from rt_engine.params import SimulationParams
+
+    if not isinstance(spec, dict):
+        raise SpecError(f"spec: must be a JSON object, got {type(spec).__name__}")
+    unknown = set(spec) - SPEC_KEYS
+    if unknown:
+        raise SpecError(f"spec: unknown field(s) {', '.join(sorted(unknown))}")
+    mode = spec.get("mode", "fast")
+    if mode not in MODES:
+        raise SpecError(f"mode: must be one of {', '.join(MODES)}, got {mode!r}")
+    if rig.hardware:
+        mode = "realtime"
+    scale = spec.get("scale", 0.4)
+    if record is None:
+        name = spec.get("record", "elcentro")
+        if not isinstance(name, str):
+            raise SpecError(f"record: must be a record name or a file path here, got {name!r}")
+        record = load_record(name, scale)
+    elif record.scale != scale:
+        record = record.with_scale(scale)
+    kw = {k: spec[k] for k in ("dt", "controller", "controller_tf", "law", "realism") if spec.get(k) is not None}
+    params = SimulationParams(scale=scale, **kw)
+    limits = rig.limits.tightened(spec.get("limits") or {})
+    duration = spec.get("duration")
+    if duration is not None:
+        if isinstance(duration, bool) or not isinstance(duration, int | float) or not duration > 0:
+            raise SpecError(f"duration: must be a number > 0 or null, got {duration!r}")
+    dur = min(float(duration), record.duration) if duration is not None else record.duration
+    if dur > MAX_DURATION_S:
+        raise SpecError(f"duration: {dur:g} s is longer than the engine's maximum {MAX_DURATION_S:g} s")
+    ag = record.resample(params.dt, dur)
+    n_steps = len(ag) - 1
+    if n_steps < 1:
+        raise SpecError(f"duration: {dur:g} s is shorter than one step")
+    env = None
+    if envelope and rig.hardware:
+        predicted = predict(params, ag)
+        from rt_engine.safety import envelope_peaks
+
+        env = envelope_peaks(predicted)
+        bad = envelope_violations(predicted, limits)
+        if bad:
+            raise EnvelopeError(bad)
+    if params.law.vmax > limits.voltage_max:   # the run clamps the voltage to the rig's range
+        params = params.replace(law=dataclasses.replace(params.law, vmax=limits.voltage_max))
+    reference = predict(params.replace(controller="uncontrolled"), ag)
+    snapshot = params.snapshot()
+    snapshot["limits"] = limits.to_dict()
+    snapshot["rig"] = rig.describe()
+    snapshot["record"] = {"name": record.name, "dt": record.dt, "scale": record.scale, "source": record.source,
+                          "duration": dur}
+    from qftlab import __version__
+
+    snapshot["software"] = {"qftlab": __version__}
+    norm = dict(spec, mode=mode, rig=rig.name, record=spec.get("record", record.name))
+    return PreparedRun(norm, params, record, ag, n_steps, limits, mode, snapshot, reference, env)
+
+
+class RunState(enum.Enum):
+    PREPARING = "preparing"
+    RUNNING = "running"
+    COMPLETED = "completed"
+    ABORTED = "aborted"
+    FAILED = "failed"
+
+
+@dataclass
+class RtOptions:
+    """What the loop thread sets for itself. ``cpu``: pin the loop thread to this CPU;
+    ``fifo_priority``: SCHED_FIFO priority (if permitted); ``gc_freeze``: gc.freeze + disable for
+    the run; ``spin_us``: busy-wait the last part of each step; ``timerslack_ns``: prctl timer slack."""
+
+    cpu: int | None = None
+    fifo_priority: int | None = None
+    gc_freeze: bool = True
+    spin_us: float = 200.0
+    timerslack_ns: int | None = 1
+
+
+def apply_rt(opts: RtOptions) -> dict:
+    """Apply ``opts`` to the calling thread; returns what took effect (for the telemetry)."""
+    got: dict = {}
+    if opts.timerslack_ns is not None:
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            got["timerslack_ns"] = opts.timerslack_ns if libc.prctl(29, int(opts.timerslack_ns), 0, 0, 0) == 0 \
+                else None   # PR_SET_TIMERSLACK
+        except (OSError, AttributeError):
+            got["timerslack_ns"] = None
+    if opts.cpu is not None:
+        try:
+            os.sched_setaffinity(0, {int(opts.cpu)})
+            got["cpu"] = int(opts.cpu)
+        except (OSError, ValueError) as exc:
+            got["cpu"] = f"not set: {exc}"
+    if opts.fifo_priority is not None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(opts.fifo_priority)))
+            got["sched_fifo"] = int(opts.fifo_priority)
+        except (OSError, AttributeError, ValueError) as exc:
+            got["sched_fifo"] = f"not set: {exc}"
+    return got
+
+
+@dataclass
+class RunResult:
+    state: RunState
+    reason: str | None
+    trip: Trip | None
+    n_samples: int
+    indices: dict
+    telemetry: dict
+    out_dir: Path
+    signals: np.ndarray | None = field(default=None, repr=False)
+
+    def finish_payload(self) -> dict:
+        """The body of ``POST /engine/runs/{id}/finish`` (contract section 3)."""
+        return {"state": self.state.value, "reason": self.reason,
+                "trip_step": None if self.trip is None else self.trip.step,
+                "n_samples": self.n_samples, "indices": self.indices, "telemetry": self.telemetry}
+
+
+class RunExecutor:
+    """Runs one prepared experiment on a rig.
+
+    Parameters
+    ----------
+    prep : PreparedRun
+        From `rt_engine.spec.prepare_run` (params, ground acceleration, limits, mode).
+    rig : Rig
+    out_dir : path
+        Where the spill file and the results go.
+    uploader : object, optional
+        A `rt_engine.engine_client.RunUploader`; None for a local run.
+    ring_rows : int
+        Capacity of the sample ring (a power of two).
+    rt : RtOptions
+    step_hook : callable, optional
+        ``hook(k)`` called after every step in the loop thread (tests: inject an e-stop).
+    """
+
+    def __init__(self, prep: PreparedRun, rig: Rig, out_dir, uploader=None, ring_rows: int = 1 << 15,
+                 rt: RtOptions | None = None, step_hook=None, write_csv: bool = True):
+        if ring_rows < 64 or ring_rows & (ring_rows - 1):
+            raise ValueError(f"ring_rows: must be a power of two >= 64, got {ring_rows}")
+        self.prep, self.rig, self.uploader = prep, rig, uploader
+        self.out_dir = Path(out_dir)
+        self.rt = rt or RtOptions()
+        self.step_hook = step_hook
+        self.write_csv = write_csv
+        self.state = RunState.PREPARING
+        self.estop = threading.Event()
+        self.estop_reason: str | None = None
+        self._ring = np.zeros((ring_rows, N_CHANNELS))
+        self._rows = [self._ring[i] for i in range(ring_rows)]
+        self._mask = ring_rows - 1
+        self.head = 0          # rows published by the loop
+        self.tail = 0          # rows written to the spill file by the writer
+        self.uploaded = 0      # rows the backend has stored
+        self.trip: Trip | None = None
+        self.error: str | None = None
+        self.rt_applied: dict = {}
+        self._loop_done = threading.Event()
+        self._writer_done = threading.Event()
+        self.upload_errors = 0
+        self.upload_gone = False
+        self.n_steps = prep.n_steps
+        self.telemetry = StepTelemetry(prep.n_steps, round(prep.params.dt * 1e9), prep.mode == "realtime")
+
+    # -- control from other threads ---------------------------------------------------------
+    def request_estop(self, reason: str = "e-stop") -> None:
+        """Trip the run at the start of the next loop step."""
+        if not self.estop.is_set():
+            self.estop_reason = reason
+            self.estop.set()
+
+    @property
+    def progress(self) -> float:
+        return min(1.0, self.head / (self.n_steps + 1))
+
+    @property
+    def spill_path(self) -> Path:
+        return self.out_dir / "samples.f64"
+
+    # -- the loop ------------------------------------------------------------------------------
+    def _trip(self, code: str, reason: str, step: int):
+        self.trip = Trip(code, reason, step)
+
+    def _loop(self):
+        rig, tel, mon = self.rig, self.telemetry, SafetyMonitor(self.prep.limits)
+        rows, mask, cap = self._rows, self._mask, self._mask + 1
+        n, ts = self.n_steps, tel.ts_ns
+        paced = tel.paced
+        spin = int(self.rt.spin_us * 1000)
+        estop, hook = self.estop, self.step_hook
+        mono, sleep = time.monotonic_ns, time.sleep
+        self.rt_applied = apply_rt(self.rt) if paced else {}
+        frozen = self.rt.gc_freeze and gc.isenabled()
+        try:
+            rig.initial_row(rows[0])
+            self.head = 1
+            if frozen:
+                gc.collect()
+                gc.freeze()
+                gc.disable()
+            t0 = mono() + 2_000_000
+            for k in range(1, n + 1):
+                if paced:
+                    deadline = t0 + (k - 1) * ts
+                    wait = deadline - mono()
+                    if wait > spin:
+                        sleep((wait - spin) * 1e-9)
+                    while mono() < deadline:
+                        pass
+                    start = mono()
+                    late = start - deadline
+                else:
+                    start = mono()
+                    late = 0
+                if estop.is_set():
+                    self._trip("estop", self.estop_reason or "e-stop", k - 1)
+                    break
+                if k - self.tail >= cap:
+                    self._trip("overflow", "sample buffer full: the spill file cannot keep up", k - 1)
+                    break
+                row = rows[k & mask]
+                try:
+                    rig.step(k, row)
+                except RigTrip as exc:
+                    self._trip(exc.code, exc.reason, k)
+                    self.head = k + 1
+                    break
+                tr = mon.check(row, k)
+                self.head = k + 1
+                tel.record(k - 1, late, mono() - start)
+                if rig.rtt_ns >= 0:
+                    tel.rtt_ns[k - 1] = rig.rtt_ns
+                if tr is not None:
+                    self.trip = tr
+                    break
+                if hook is not None:
+                    hook(k)
+        except Exception as exc:  # an unexpected failure must still end the run safely
+            self.error = f"{type(exc).__name__}: {exc}"
+        finally:
+            if frozen:
+                gc.enable()
+                gc.unfreeze()
+            if self.trip is not None or self.error is not None:
+                try:
+                    rig.safe_stop(estop=self.trip is not None and self.trip.code == "estop")
+                except Exception:  # noqa: BLE001 - safe_stop must never take the engine down
+                    pass
+            try:
+                rig.finish()
+            except Exception as exc:  # noqa: BLE001
+                self.error = self.error or f"rig finish failed: {exc}"
+            self._loop_done.set()
+
+    # -- writer: ring -> spill file -----------------------------------------------------------
+    def _writer(self, fd: int):
+        cap = self._mask + 1
+        try:
+            while True:
+                done = self._loop_done.is_set()
+                head = self.head
+                while self.tail < head:
+                    a = self.tail & self._mask
+                    b = min(head - self.tail, cap - a) + a
+                    os.write(fd, self._ring[a:b].tobytes())
+                    self.tail += b - a
+                if done and self.tail >= self.head:
+                    return
+                self._loop_done.wait(CHUNK_S)
+        finally:
+            self._writer_done.set()
+
+    # -- sender: spill file -> backend -------------------------------------------------------
+    def _read_rows(self, fd: int, start: int, stop: int) -> bytes:
+        return os.pread(fd, (stop - start) * ROW_BYTES, start * ROW_BYTES)
+
+    def upload_pending(self, fd: int, max_rows: int = 4000) -> bool:
+        """Upload rows ``[uploaded, tail)`` in chunks; False if the backend did not take them."""
+        while self.uploaded < self.tail and not self.upload_gone:
+            stop = min(self.tail, self.uploaded + max_rows)
+            ans = self.uploader.samples(self.uploaded, self._read_rows(fd, self.uploaded, stop))
+            if ans is None:
+                self.upload_errors += 1
+                return False
+            if ans.get("abort"):
+                self.request_estop(ans.get("reason") or "aborted by the backend")
+            if ans.get("gone"):
+                self.upload_gone = True
+                self.uploaded = self.tail
+                return True
+            stored = ans.get("stored_until")
+            self.uploaded = max(self.uploaded, int(stored) if isinstance(stored, int) else stop)
+        return True
+
+    def _sender(self, fd: int):
+        up = self.uploader
+        next_hb = 0.0
+        while True:
+            writer_done = self._writer_done.is_set()
+            ok = self.upload_pending(fd)
+            now = time.monotonic()
+            if now >= next_hb:
+                ans = up.heartbeat(self.progress, max(0, self.head - 1))
+                if ans is not None and ans.get("abort"):
+                    self.request_estop(ans.get("reason") or "aborted by the backend")
+                next_hb = now + up.heartbeat_s
+            if writer_done and (self.upload_gone or (ok and self.uploaded >= self.tail)):
+                return
+            if writer_done and not up.keep_trying():
+                return
+            time.sleep(CHUNK_S if ok else up.backoff_s())
+
+    # -- the whole run -------------------------------------------------------------------------
+    def run(self) -> RunResult:
+        """Execute the run to its end; never raises for rig, limit or backend trouble."""
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        try:
+            self.rig.prepare(RigSetup(self.prep.params, self.prep.ag, self.n_steps, self.prep.limits))
+        except Exception as exc:  # noqa: BLE001 - reported as a failed run
+            return self._final(RunState.FAILED, f"rig {self.rig.name} not ready: {exc}")
+        if self.uploader is not None:
+            self.uploader.start(self.prep.snapshot, self.n_steps, list(CHANNEL_NAMES))
+        fd = os.open(self.spill_path, os.O_CREAT | os.O_TRUNC | os.O_WRONLY, 0o644)
+        rfd = os.open(self.spill_path, os.O_RDONLY)
+        try:
+            self.state = RunState.RUNNING
+            loop = threading.Thread(target=self._loop, name="rt-loop", daemon=True)
+            writer = threading.Thread(target=self._writer, args=(fd,), name="rt-writer", daemon=True)
+            threads = [loop, writer]
+            if self.uploader is not None:
+                threads.append(threading.Thread(target=self._sender, args=(rfd,), name="rt-sender", daemon=True))
+            for t in threads:
+                t.start()
+            for t in threads:
+                t.join()
+        finally:
+            os.close(fd)
+        try:
+            if self.error is not None:
+                state, reason = RunState.FAILED, self.error
+            elif self.trip is not None:
+                state, reason = RunState.ABORTED, f"{self.trip.reason} (step {self.trip.step})"
+            else:
+                state, reason = RunState.COMPLETED, None
+            return self._final(state, reason, rfd)
+        finally:
+            os.close(rfd)
+
+    def _final(self, state: RunState, reason: str | None, rfd: int | None = None) -> RunResult:
+        n = self.tail
+        if rfd is not None and n:
+            sig = np.frombuffer(self._read_rows(rfd, 0, n), dtype="<f8").reshape(n, N_CHANNELS)
+        else:
+            sig = np.zeros((0, N_CHANNELS))
+        indices = {}
+        if n >= 2:
+            try:
+                indices = self.prep.indices(sig)
+            except Exception as exc:  # noqa: BLE001 - indices must not lose the run
+                indices = {"error": f"{type(exc).__name__}: {exc}"}
+        tel = self.telemetry.summary(self.prep.params.dt)
+        tel.update(rig=self.rig.name, rig_kind=self.rig.kind, mode=self.prep.mode, rt=self.rt_applied,
+                   counters=self.rig.counters(), upload_errors=self.upload_errors)
+        self.state = state
+        res = RunResult(state, reason, self.trip, n, indices, tel, self.out_dir, sig)
+        self._write_results(res)
+        if self.uploader is None and self.spill_path.exists():
+            self.spill_path.unlink()   # a local run's record is signals.npy
+        return res
+
+    def _write_results(self, res: RunResult):
+        d = self.out_dir
+        np.save(d / "signals.npy", res.signals)
+        if self.write_csv:
+            np.savetxt(d / "signals.csv", res.signals, delimiter=",", header=csv_header(), comments="",
+                       fmt="%.10g")
+        final_row = dict(zip(CHANNEL_NAMES, map(float, res.signals[-1]), strict=True)) if res.n_samples else None
+        doc = {"state": res.state.value, "reason": res.reason, "trip": None if res.trip is None else
+               res.trip.to_dict(), "n_samples": res.n_samples, "n_steps": self.n_steps,
+               "final_state": final_row, "spec": self.prep.spec, "limits": self.prep.limits.to_dict()}
+        (d / "result.json").write_text(json.dumps(doc, indent=2, default=_jsonable))
+        (d / "indices.json").write_text(json.dumps(res.indices, indent=2, default=_jsonable))
+        (d / "telemetry.json").write_text(json.dumps(res.telemetry, indent=2, default=_jsonable))
+        (d / "snapshot.json").write_text(json.dumps(self.prep.snapshot, default=_jsonable))
+
+
+def _jsonable(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    return str(o)

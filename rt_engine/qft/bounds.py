@@ -1,0 +1,307 @@
+"""Horowitz–Sidi bounds in closed form (the quadratic inequality in |L0|).
+
+The unknown is the nominal loop L0 = G·P0 at one frequency: magnitude ℓ = |L0| on a grid of
+phases ψ0 = ∠L0. A template point P_i = P0·r_i·e^{jΔθ_i} then gives L_i = ℓ r_i e^{j(ψ0+Δθ_i)},
+and every spec turns into ``A ℓ² + B ℓ + C ≥ 0`` (c_i = cos(ψ0 + Δθ_i), p0 = |P0|):
+
+=====================  ====================  ===============  ==============
+spec                   A                     B                C
+=====================  ====================  ===============  ==============
+stability/noise (W)    r²(W² − 1)            2W² r c          W²
+sensitivity (W)        W² r²                 2W² r c          W² − 1
+input dist. (W)        W² r²                 2W² r c          W² − p0² r²
+control effort (W)     W² r² − 1/p0²         2W² r c          W²
+tracking (δ=W6b/W6a)   r_i²r_k²(δ² − 1)      2r_i r_k(δ² r_k c_i − r_i c_k)   δ² r_k² − r_i²
+=====================  ====================  ===============  ==============
+
+(tracking: one inequality per ordered pair (i, k) of template points). Each inequality gives at
+most two forbidden open ℓ-intervals; the allowed set per phase is the complement of their union,
+found without argsort: with the interval starts and ends sorted *separately*, the gaps of the
+union are exactly (end_(k), start_(k+1)) where end_(k) < start_(k+1).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rt_engine.qft.plant import DesignError
+
+__all__ = ["phase_grid", "relative_template", "spec_constraints", "spec_quadratic", "forbidden_intervals",
+           "allowed_from_forbidden", "compute_bounds", "allowed_at", "margin_db"]
+
+
+def phase_grid(step_deg: float = 1.0) -> np.ndarray:
+    """Nominal-loop phases from 0 down to −360° (inclusive) in ``step_deg`` steps."""
+    if not np.isfinite(step_deg) or step_deg <= 0 or step_deg > 90:
+        raise DesignError(f"phase_step_deg: must be in (0, 90], got {step_deg}")
+    n = int(round(360.0 / step_deg))
+    return -np.linspace(0.0, 360.0, n + 1)
+
+
+def relative_template(P: np.ndarray, P0: complex) -> tuple[np.ndarray, np.ndarray]:
+    """Template relative to the nominal: (r_i = |P_i|/|P0|, Δθ_i = ∠P_i − ∠P0 in rad)."""
+    return np.abs(P) / abs(P0), np.angle(P) - np.angle(P0)
+
+
+def spec_constraints(spec_type: str, r: np.ndarray, dth: np.ndarray, p0: float, w: float,
+                     w_lower: float | None = None):
+    """Phase-independent form of a spec at one frequency: ``A``, ``C`` and the complex ``z``.
+
+    The inequality is ``A ℓ² + Re(e^{jψ0} z) ℓ + C ≥ 0`` for each constraint (one per template
+    point; one per ordered pair of points for tracking).
+
+    Parameters
+    ----------
+    spec_type : str
+        A spec type.
+    r, dth : ndarray, shape (N,)
+        Relative template (see :func:`relative_template`).
+    p0 : float
+        |P0| at this frequency.
+    w, w_lower : float
+        Weight at this frequency (tracking: upper W6b and lower W6a).
+
+    Returns
+    -------
+    A, C : ndarray, shape (M,)
+    z : ndarray of complex, shape (M,)
+    """
+    if spec_type == "tracking":
+        delta2 = (w / w_lower) ** 2
+        ri, rk = r[:, None], r[None, :]
+        ei, ek = np.exp(1j * dth)[:, None], np.exp(1j * dth)[None, :]
+        A = ri**2 * rk**2 * (delta2 - 1.0)
+        z = 2.0 * ri * rk * (delta2 * rk * ei - ri * ek)
+        C = delta2 * rk**2 - ri**2 + 0.0 * ri
+        return A.ravel(), C.ravel(), z.ravel()
+    w2 = w * w
+    z = 2.0 * w2 * r * np.exp(1j * dth)
+    if spec_type in ("stability", "noise"):
+        A, C = r**2 * (w2 - 1.0), np.full_like(r, w2)
+    elif spec_type == "sensitivity":
+        A, C = w2 * r**2, np.full_like(r, w2 - 1.0)
+    elif spec_type == "input_disturbance":
+        A, C = w2 * r**2, w2 - (p0 * r) ** 2
+    elif spec_type == "control_effort":
+        A, C = w2 * r**2 - 1.0 / p0**2, np.full_like(r, w2)
+    else:
+        raise DesignError(f"spec type: unknown {spec_type!r}")
+    return A, C, z
+
+
+def spec_quadratic(spec_type: str, psi: np.ndarray, r: np.ndarray, dth: np.ndarray, p0: float,
+                   w: float, w_lower: float | None = None):
+    """Coefficients (A, B, C) of ``A ℓ² + B ℓ + C ≥ 0`` on the (phase × constraint) grid.
+
+    Parameters
+    ----------
+    spec_type, r, dth, p0, w, w_lower
+        As for :func:`spec_constraints`.
+    psi : ndarray, shape (Q,)
+        Nominal loop phases (rad).
+
+    Returns
+    -------
+    tuple of ndarray, each shape (Q, M)
+    """
+    A, C, z = spec_constraints(spec_type, r, dth, p0, w, w_lower)
+    B = np.real(np.exp(1j * psi)[:, None] * z[None, :])
+    return np.broadcast_to(A, B.shape), B, np.broadcast_to(C, B.shape)
+
+
+def forbidden_intervals(A: np.ndarray, B: np.ndarray, C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Forbidden open ℓ-intervals of ``A ℓ² + B ℓ + C ≥ 0`` on ℓ > 0 (two per inequality).
+
+    Returns
+    -------
+    lo, hi : ndarray, shape (..., 2M)
+        Interval ends; an empty interval has lo = hi = +inf.
+    """
+    inf = np.inf
+    with np.errstate(all="ignore"):
+        disc = B * B - 4.0 * A * C
+        sq = np.sqrt(np.maximum(disc, 0.0))
+        q = -0.5 * (B + np.where(B >= 0, sq, -sq))
+        r1, r2 = q / A, C / q                      # numerically stable roots
+        rmin, rmax = np.fmin(r1, r2), np.fmax(r1, r2)
+        lin = -C / B                               # root when A == 0
+    pos, neg, zero = A > 0, A < 0, A == 0
+    real = disc > 0
+    # first forbidden interval
+    lo1 = np.full(A.shape, inf)
+    hi1 = np.full(A.shape, inf)
+    m = pos & real                                 # forbidden (rmin, rmax)
+    lo1 = np.where(m, np.maximum(rmin, 0.0), lo1)
+    hi1 = np.where(m, rmax, hi1)
+    m = neg & real                                 # allowed [rmin, rmax]: forbid (0, rmin)
+    lo1 = np.where(m, 0.0, lo1)
+    hi1 = np.where(m, np.maximum(rmin, 0.0), hi1)
+    m = neg & ~real                                # nothing allowed
+    lo1 = np.where(m, 0.0, lo1)
+    hi1 = np.where(m, inf, hi1)
+    m = zero & (B > 0)                             # allowed ℓ >= -C/B
+    lo1 = np.where(m, 0.0, lo1)
+    hi1 = np.where(m, np.maximum(lin, 0.0), hi1)
+    m = zero & (B == 0) & (C < 0)
+    lo1 = np.where(m, 0.0, lo1)
+    hi1 = np.where(m, inf, hi1)
+    # second forbidden interval
+    lo2 = np.full(A.shape, inf)
+    hi2 = np.full(A.shape, inf)
+    m = neg & real                                 # forbid (rmax, inf)
+    lo2 = np.where(m, np.maximum(rmax, 0.0), lo2)
+    m = zero & (B < 0)                             # allowed ℓ <= -C/B
+    lo2 = np.where(m, np.maximum(lin, 0.0), lo2)
+    lo = np.concatenate([lo1, lo2], axis=-1)
+    hi = np.concatenate([hi1, hi2], axis=-1)
+    empty = ~(hi > lo)
+    lo = np.where(empty, inf, lo)
+    hi = np.where(empty, inf, hi)
+    return lo, hi
+
+
+def allowed_from_forbidden(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Allowed closed ℓ-intervals: the complement on (0, ∞) of the union of forbidden intervals.
+
+    Parameters
+    ----------
+    lo, hi : ndarray, shape (Q, M)
+        Forbidden open intervals (empty ones: lo = hi = inf).
+
+    Returns
+    -------
+    a_lo, a_hi : ndarray, shape (Q, K)
+        Allowed intervals per phase, ascending, NaN-padded; a_hi may be +inf.
+    """
+    q = lo.shape[0]
+    slo = np.sort(lo, axis=1)
+    n_real = np.sum(np.isfinite(lo), axis=1)
+    hi_f = np.where(np.isfinite(lo), hi, -np.inf)  # empties must not raise the running maximum
+    shi = np.sort(hi_f, axis=1)
+    # the k-th smallest end among the real intervals: shift the -inf padding away
+    m = lo.shape[1]
+    idx = np.arange(m)[None, :] + (m - n_real)[:, None]
+    shi = np.take_along_axis(shi, np.minimum(idx, m - 1), axis=1)
+    starts = np.concatenate([np.zeros((q, 1)), shi], axis=1)          # gap k starts at end_(k)
+    ends = np.concatenate([slo, np.full((q, 1), np.inf)], axis=1)     # ... and ends at start_(k+1)
+    k = np.arange(m + 1)[None, :]
+    valid = (k <= n_real[:, None]) & (ends > starts)
+    valid[:, 0] &= ends[:, 0] > 0
+    # a closing end equal to +inf leaves no room after it
+    valid &= np.isfinite(starts)
+    ends = np.where(k == n_real[:, None], np.inf, ends)
+    counts = valid.sum(axis=1)
+    kmax = max(int(counts.max()) if q else 0, 1)
+    order = np.argsort(~valid, axis=1, kind="stable")[:, :kmax]
+    a_lo = np.take_along_axis(starts, order, axis=1)
+    a_hi = np.take_along_axis(ends, order, axis=1)
+    keep = np.take_along_axis(valid, order, axis=1)
+    return np.where(keep, a_lo, np.nan), np.where(keep, a_hi, np.nan)
+
+
+def _weights(spec, omega):
+    w = float(spec.weight(np.array([omega]))[0])
+    wl = float(spec.lower(np.array([omega]))[0]) if spec.lower is not None else None
+    return w, wl
+
+
+def _bounds_numpy(specs, omega, psi, r, dth, p0):
+    per, all_lo, all_hi = [], [], []
+    for spec in specs:
+        A, B, C = spec_quadratic(spec.type, psi, r, dth, p0, *_weights(spec, omega))
+        lo, hi = forbidden_intervals(A, B, C)
+        per.append(allowed_from_forbidden(lo, hi))
+        all_lo.append(lo)
+        all_hi.append(hi)
+    combined = allowed_from_forbidden(np.concatenate(all_lo, axis=1), np.concatenate(all_hi, axis=1)) \
+        if len(specs) > 1 else per[0]
+    return combined, per
+
+
+def _bounds_numba(specs, omega, psi, r, dth, p0):
+    from rt_engine.qft._kernel import bounds_kernel
+
+    parts = [spec_constraints(s.type, r, dth, p0, *_weights(s, omega)) for s in specs]
+    A = np.concatenate([p[0] for p in parts]).astype(float)
+    C = np.concatenate([p[1] for p in parts]).astype(float)
+    z = np.concatenate([p[2] for p in parts])
+    group = np.concatenate([np.full(p[0].size, i, dtype=np.int64) for i, p in enumerate(parts)])
+    cpsi, spsi = np.cos(psi), np.sin(psi)
+    kmax = 8
+    while True:
+        g_lo, g_hi, counts = bounds_kernel(cpsi, spsi, A, C, z.real.copy(), z.imag.copy(), group,
+                                           len(specs), kmax)
+        need = int(counts.max()) if counts.size else 0
+        if need <= kmax:
+            break
+        kmax = need
+    ks = [max(int(c.max()), 1) for c in counts]
+    per = [(g_lo[i, :, :ks[i]], g_hi[i, :, :ks[i]]) for i in range(len(specs))]
+    n = len(specs)
+    return (g_lo[n, :, :ks[n]], g_hi[n, :, :ks[n]]), per
+
+
+def compute_bounds(specs, omegas, P, P0, psi_deg, method: str = "numba"):
+    """Bounds per spec and combined at every design frequency.
+
+    Parameters
+    ----------
+    specs : list of Spec
+    omegas : ndarray, shape (F,)
+        Design frequencies (rad/s).
+    P : ndarray, shape (F, N)
+        Template points.
+    P0 : ndarray, shape (F,)
+        Nominal plant.
+    psi_deg : ndarray, shape (Q,)
+        Nominal loop phase grid (deg).
+    method : {"numba", "numpy"}
+        The fused compiled kernel or the numpy reference (same results).
+
+    Returns
+    -------
+    list of dict
+        Per frequency: ``{"combined": (a_lo, a_hi), "specs": [(a_lo, a_hi), ...]}``: allowed
+        closed intervals of ℓ = |L0| (linear), shapes (Q, K), NaN-padded, a_hi may be inf.
+    """
+    if not specs:
+        raise DesignError("specs: need at least one spec")
+    if method not in ("numba", "numpy"):
+        raise DesignError(f"method: unknown {method!r}")
+    fn = _bounds_numba if method == "numba" else _bounds_numpy
+    psi = np.radians(np.asarray(psi_deg, dtype=float))
+    out = []
+    for f, omega in enumerate(omegas):
+        r, dth = relative_template(P[f], P0[f])
+        combined, per = fn(specs, omega, psi, r, dth, abs(P0[f]))
+        out.append({"combined": combined, "specs": per})
+    return out
+
+
+def allowed_at(specs, omega, P, P0, psi_deg: float):
+    """The exact combined allowed ℓ-intervals at one frequency and one nominal loop phase."""
+    r, dth = relative_template(P, P0)
+    psi = np.radians(np.atleast_1d(float(psi_deg)))
+    (a_lo, a_hi), _ = _bounds_numpy(specs, omega, psi, r, dth, abs(P0))
+    return a_lo[0], a_hi[0]
+
+
+def margin_db(mag_db: float, a_lo: np.ndarray, a_hi: np.ndarray) -> float:
+    """Signed distance (dB, along magnitude) from |L0| to the nearest edge of the allowed set.
+
+    Positive inside an allowed interval, negative outside, ``-inf`` if nothing is allowed.
+    Edges at ℓ = 0 or ∞ never count as a nearest edge.
+    """
+    ok = np.isfinite(a_lo) | np.isfinite(a_hi)
+    a_lo, a_hi = a_lo[ok], a_hi[ok]
+    if a_lo.size == 0:
+        return -np.inf
+    with np.errstate(divide="ignore"):
+        lo_db = np.where(a_lo > 0, 20 * np.log10(np.maximum(a_lo, 1e-300)), -np.inf)
+        hi_db = 20 * np.log10(a_hi)
+    inside = (mag_db >= lo_db) & (mag_db <= hi_db)
+    if np.any(inside):
+        k = int(np.argmax(inside))
+        return float(min(mag_db - lo_db[k], hi_db[k] - mag_db))
+    d = np.where(mag_db < lo_db, lo_db - mag_db, mag_db - hi_db)
+    return -float(np.min(d))

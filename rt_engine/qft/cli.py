@@ -1,0 +1,103 @@
+"""``qftlab design``: evaluate (or automatically shape) a QFT design and print/plot the result."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+__all__ = ["add_parser", "run"]
+
+
+def add_parser(subparsers) -> None:
+    """Register the ``design`` subcommand."""
+    p = subparsers.add_parser("design", help="QFT design: templates, bounds, loop analysis, auto shaping")
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--preset", help="paper-clipped | paper-model")
+    src.add_argument("--file", help="design description (.json, .yaml or .yml)")
+    p.add_argument("--auto", action="store_true", help="run automatic loop shaping")
+    p.add_argument("--json", action="store_true", help="print the full design result as JSON")
+    p.add_argument("--plot", metavar="OUT.html", help="write Nichols/validation charts as HTML")
+    p.set_defaults(func=run)
+
+
+def _load(path: str) -> dict:
+    from qftlab.cli import CliError
+
+    fp = Path(path)
+    try:
+        text = fp.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise CliError(f"--file: cannot read {path}: {exc.strerror}") from None
+    try:
+        if fp.suffix.lower() in (".yaml", ".yml"):
+            import yaml
+
+            data = yaml.safe_load(text)
+        else:
+            data = json.loads(text)
+    except Exception as exc:  # noqa: BLE001 - any parse error becomes one line
+        raise CliError(f"--file: cannot parse {path}: {str(exc).splitlines()[0]}") from None
+    if not isinstance(data, dict):
+        raise CliError(f"--file: {path} must hold a design object")
+    return data
+
+
+def _summary(res: dict) -> str:
+    lines = [f"design {res['name']}: {res['n_template_points']} template points, "
+             f"frequencies {', '.join(f'{f:g}' for f in res['frequencies_hz'])} Hz"]
+    if res.get("controller") is None:
+        lines.append("no controller given")
+        return "\n".join(lines)
+    c = res["controller"]
+    lines.append(f"controller gain {c['gain']:.6g}, {len(c['zeros'])} zeros, {len(c['poles'])} poles, "
+                 f"HF gain {c['hf_gain']:.6g}")
+    for p in res["design_points"]:
+        m = "unbounded" if p["margin_db"] is None else f"{p['margin_db']:+.2f} dB"
+        lines.append(f"  {p['f_hz']:g} Hz: L0 {p['phase_deg']:.1f} deg {p['mag_db']:.2f} dB, margin {m}"
+                     f" ({'in' if p['in_bounds'] else 'OUTSIDE'} bounds)")
+    st = res["stability"]
+    if st.get("checked"):
+        lines.append(f"  stability: nominal {'stable' if st['nominal'] else 'UNSTABLE'}, "
+                     f"{st['n_unstable_plants']} unstable template plants; Nyquist agrees: {st['checks_agree']}")
+    for v in res["validation"]:
+        lines.append(f"  {v['spec']}: dense-grid worst margin {v['margin_db']} dB ({'ok' if v['ok'] else 'VIOLATED'})")
+    v = res["verdict"]
+    lines.append(f"verdict: {'OK' if v['ok'] else 'NOT OK'}" + ("" if v["ok"] else ": " + "; ".join(v["summary"])))
+    if "auto" in res:
+        a = res["auto"]
+        lines.append(f"auto: {a['message']} in {a['elapsed_s']:.2f} s")
+    return "\n".join(lines)
+
+
+def run(args) -> int:
+    """Run ``qftlab design``."""
+    from qftlab.cli import CliError
+    from rt_engine.qft.design import evaluate_design
+    from rt_engine.qft.plant import DesignError
+
+    if args.file:
+        desc = _load(args.file)
+    elif args.preset:
+        desc = {"preset": args.preset}
+    else:
+        raise CliError("need --preset NAME or --file PATH")
+    if args.auto:
+        desc["auto"] = desc.get("auto") or True
+    try:
+        res = evaluate_design(desc)
+    except DesignError as exc:
+        raise CliError(str(exc)) from None
+    if args.plot:
+        from qftlab.nichols import write_html
+
+        try:
+            write_html(res, args.plot)
+        except OSError as exc:
+            raise CliError(f"--plot: cannot write {args.plot}: {exc.strerror}") from None
+    if args.json:
+        json.dump(res, sys.stdout, allow_nan=False)
+        sys.stdout.write("\n")
+    else:
+        print(_summary(res))
+    return 0

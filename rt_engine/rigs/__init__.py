@@ -1,0 +1,1 @@
+"""Rig drivers (virtual, network), the wire protocol, and the rig emulator."""

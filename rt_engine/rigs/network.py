@@ -1,0 +1,250 @@
+"""The network rig: the engine side of the UDP wire protocol (docs/rig-protocol.md).
+
+Each loop step: the partitioned stepper computes the command (desired piston displacement,
+voltage) from the building state, the command goes out, and the measurement with the same
+``seq`` is awaited for at most ``reply_timeout`` (a fraction of Ts). Datagrams that are garbage,
+fail the CRC, carry NaN, belong to another session, are replayed or arrive out of order are
+counted and ignored. A step without a valid measurement holds the last one; ``timeout_steps``
+consecutive such steps trip the run (reason ``timeout``). A rig that reports its safe state trips
+the run too.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import select
+import socket
+import time
+
+import numpy as np
+
+from rt_engine.channels import CHANNEL_INDEX
+from rt_engine.rigs import protocol as P
+from rt_engine.rigs.base import Rig, RigError, RigSetup, RigTrip
+from rt_engine.safety import Limits
+
+__all__ = ["NetworkRig", "parse_hostport"]
+
+_IVC = CHANNEL_INDEX["v_cmd"]
+COUNTER_KEYS = ("sent", "received", "valid", "garbage", "crc", "nan", "stale", "replayed", "out_of_order",
+                "missed", "refused", "max_consecutive_missed")
+
+
+def parse_hostport(arg: str | None, what: str = "network rig") -> tuple[str, int]:
+    """``HOST:PORT`` -> (host, port); a `RigError` names what is wrong."""
+    if not arg or ":" not in arg:
+        raise RigError(f"{what}: expected HOST:PORT, got {arg!r}")
+    host, _, port = arg.rpartition(":")
+    try:
+        p = int(port)
+    except ValueError:
+        raise RigError(f"{what}: port must be an integer, got {port!r}") from None
+    if not (1 <= p <= 65535) or not host:
+        raise RigError(f"{what}: bad address {arg!r} (port 1..65535)")
+    return host, p
+
+
+class NetworkRig(Rig):
+    """UDP client of a rig controller (or ``qftlab rig-emulator``).
+
+    Parameters
+    ----------
+    name : str
+        Rig name advertised to the backend.
+    host, port : str, int
+        The rig controller's UDP address.
+    limits : Limits, optional
+        Hard limits of the rig.
+    reply_fraction : float
+        Fraction of Ts to wait for a step's measurement.
+    arm_timeout_s : float
+        How long `prepare` waits for the rig to answer the arming command.
+    """
+
+    kind = "network"
+    hardware = True
+
+    def __init__(self, name: str, host: str, port: int, limits: Limits | None = None,
+                 reply_fraction: float = 0.8, arm_timeout_s: float = 1.0):
+        super().__init__(name, limits)
+        self.host, self.port = host, int(port)
+        self.reply_fraction = float(reply_fraction)
+        self.arm_timeout_s = float(arm_timeout_s)
+        self.sock: socket.socket | None = None
+        self.session = 0
+        self.stepper = None
+        self.c = dict.fromkeys(COUNTER_KEYS, 0)
+        self.last_status = 0
+        self._diag = np.zeros(4)
+
+    @classmethod
+    def from_arg(cls, name: str, arg: str | None) -> NetworkRig:
+        host, port = parse_hostport(arg, f"rig {name}")
+        return cls(name, host, port)
+
+    def describe(self) -> dict:
+        d = super().describe()
+        d["address"] = f"{self.host}:{self.port}"
+        return d
+
+    # -- session ---------------------------------------------------------------------------
+    def _open(self):
+        if self.sock is not None:
+            self.sock.close()
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            s.connect((self.host, self.port))
+        except OSError as exc:
+            s.close()
+            raise RigError(f"rig {self.name}: cannot reach {self.host}:{self.port}: {exc}") from None
+        s.setblocking(False)
+        self.sock = s
+
+    def _drain(self):
+        while True:
+            try:
+                self.sock.recv(2048)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                return
+
+    def prepare(self, setup: RigSetup) -> None:
+        from rt_engine.hybrid import PartitionedStepper
+
+        self.dt = float(setup.params.dt)
+        self.ts_ns = int(round(self.dt * 1e9))
+        self.reply_ns = int(self.ts_ns * self.reply_fraction)
+        self.timeout_steps = int(setup.limits.timeout_steps)
+        self.limits_run = setup.limits
+        warm = PartitionedStepper(setup.params, setup.ag[:3])   # load the compiled kernels now
+        warm.command()
+        warm.advance(0.0, 0.0, np.zeros_like(warm.initial_row), self._diag)
+        self.stepper = PartitionedStepper(setup.params, setup.ag)
+        self.c = dict.fromkeys(COUNTER_KEYS, 0)
+        self.missed_run = 0
+        self.seq = 0
+        self.last_valid_seq = 0
+        self.meas = None
+        self._open()
+        self.session = int.from_bytes(os.urandom(4), "little") or 1
+        # arming handshake: seq 0 with FLAG_ARM, t = Ts; retried until the rig answers
+        data = P.encode_command(self.session, 0, P.FLAG_ARM, self.dt, 0.0, 0.0)
+        deadline = time.monotonic() + self.arm_timeout_s
+        while time.monotonic() < deadline:
+            try:
+                self.sock.send(data)
+            except OSError:
+                pass
+            m = self._await(0, time.monotonic_ns() + 50_000_000)
+            if m is not None:
+                if m.status & (P.STATUS_SAFE | P.STATUS_FAULT) or not m.status & P.STATUS_ARMED:
+                    raise RigError(f"rig {self.name}: refused to arm (status {', '.join(P.status_names(m.status))})")
+                self.meas = m
+                return
+        raise RigError(f"rig {self.name}: no answer from {self.host}:{self.port} within {self.arm_timeout_s:g} s")
+
+    def _await(self, seq: int, until_ns: int):
+        """Wait until ``until_ns`` for the valid measurement of ``seq``; count everything else."""
+        sock, c = self.sock, self.c
+        while True:
+            try:
+                data = sock.recv(2048)
+            except (BlockingIOError, InterruptedError):
+                left = until_ns - time.monotonic_ns()
+                if left <= 0:
+                    return None
+                r, _, _ = select.select((sock,), (), (), left / 1e9)
+                if not r:
+                    return None
+                continue
+            except ConnectionRefusedError:
+                c["refused"] += 1
+                return None
+            except OSError:
+                c["refused"] += 1
+                return None
+            c["received"] += 1
+            try:
+                m = P.decode_measurement(data)
+            except P.ProtocolError as exc:
+                c["crc" if exc.kind == "crc" else "nan" if exc.kind == "nan" else "garbage"] += 1
+                continue
+            if m.session != self.session:
+                c["stale"] += 1
+            elif m.seq == seq:
+                c["valid"] += 1
+                return m
+            elif m.seq <= self.last_valid_seq:
+                c["replayed"] += 1
+            else:
+                c["out_of_order"] += 1
+
+    def initial_row(self, row: np.ndarray) -> None:
+        row[:] = self.stepper.initial_row
+
+    def step(self, k: int, row: np.ndarray) -> None:
+        xp_des, v_cmd = self.stepper.command()
+        v = self.limits_run.clamp_voltage(v_cmd)
+        self.seq = k
+        t0 = time.monotonic_ns()
+        try:
+            self.sock.send(P.encode_command(self.session, k, 0, (k - 1) * self.dt, xp_des, v))
+            self.c["sent"] += 1
+        except OSError:
+            self.c["refused"] += 1
+        m = self._await(k, t0 + self.reply_ns)
+        if m is None:
+            self.rtt_ns = -1
+            self.c["missed"] += 1
+            self.missed_run += 1
+            if self.missed_run > self.c["max_consecutive_missed"]:
+                self.c["max_consecutive_missed"] = self.missed_run
+            m = self.meas
+        else:
+            self.rtt_ns = time.monotonic_ns() - t0
+            self.missed_run = 0
+            self.last_valid_seq = k
+            self.meas = m
+            self.last_status = m.status
+        self._diag[0] = m.xp_cmd if math.isfinite(m.xp_cmd) else 0.0
+        self._diag[1] = m.vp if math.isfinite(m.vp) else 0.0
+        self._diag[2] = m.u_f if math.isfinite(m.u_f) else 0.0
+        self._diag[3] = m.z if math.isfinite(m.z) else 0.0
+        self.stepper.advance(m.xp, m.f, row, self._diag)
+        row[_IVC] = v
+        if self.missed_run >= self.timeout_steps:
+            raise RigTrip("timeout", f"measurement timeout: {self.missed_run} consecutive steps without a valid "
+                                     f"measurement from {self.host}:{self.port}")
+        if m.status & P.STATUS_SAFE:
+            raise RigTrip("rig", f"rig reports safe state ({', '.join(P.status_names(m.status))})")
+
+    def _send_flags(self, flags: int, count: int):
+        xp = self.meas.xp if self.meas is not None else 0.0
+        for _ in range(count):
+            self.seq += 1
+            try:
+                self.sock.send(P.encode_command(self.session, self.seq, flags, self.seq * self.dt, xp, 0.0))
+            except OSError:
+                pass
+            self._await(self.seq, time.monotonic_ns() + self.reply_ns)
+
+    def safe_stop(self, estop: bool = False) -> None:
+        if self.sock is None:
+            return
+        self._send_flags(P.FLAG_HOLD | (P.FLAG_ESTOP if estop else 0), 3)
+
+    def finish(self) -> None:
+        if self.sock is None:
+            return
+        self._send_flags(P.FLAG_END, 1)
+        self._drain()
+
+    def counters(self) -> dict:
+        return dict(self.c, last_status=P.status_names(self.last_status))
+
+    def close(self) -> None:
+        if self.sock is not None:
+            self.sock.close()
+            self.sock = None

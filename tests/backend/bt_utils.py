@@ -1,0 +1,50 @@
+"""Helpers shared by the backend tests (factories for tokens, runs, sample rows)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rt_engine.channels import CHANNEL_NAMES, N_CHANNELS
+
+
+def login(client, username="admin", password="admin-pass-123") -> str:
+    r = client.post("/api/v1/auth/token", data={"username": username, "password": password})
+    assert r.status_code == 200, r.text
+    return r.json()["access_token"]
+
+
+def auth(token: str) -> dict:
+    return {"Authorization": f"Bearer {token}"}
+
+
+def queue(client, headers, **spec) -> list[int]:
+    body = {"record": "elcentro", "controller": "clipped-qft", "duration": 1.0, **spec}
+    r = client.post("/api/v1/experiments", headers=headers, json=body)
+    assert r.status_code == 201, r.text
+    return r.json()["run_ids"]
+
+
+def rows(start: int, n: int) -> np.ndarray:
+    """Deterministic sample rows: column 0 is the time at dt = 5e-4, the others encode (row, col)."""
+    idx = np.arange(start, start + n, dtype=float)[:, None]
+    a = idx * 1000.0 + np.arange(N_CHANNELS)[None, :]
+    a[:, 0] = idx[:, 0] * 5e-4
+    return a
+
+
+def run_to_running(client, eng_h, engine_id, n_steps=100) -> int:
+    r = client.post("/api/v1/engine/claim", headers=eng_h, json={"engine_id": engine_id})
+    assert r.status_code == 200, r.text
+    run_id = r.json()["run_id"]
+    r = client.post(f"/api/v1/engine/runs/{run_id}/start", headers=eng_h,
+                    json={"snapshot": {"dt": 5e-4}, "n_steps": n_steps, "channels": list(CHANNEL_NAMES)})
+    assert r.status_code == 200, r.text
+    return run_id
+
+
+def send(client, eng_h, run_id, start, n):
+    r = client.post(f"/api/v1/engine/runs/{run_id}/samples?start={start}",
+                    headers={**eng_h, "Content-Type": "application/octet-stream"},
+                    content=rows(start, n).astype("<f8").tobytes())
+    assert r.status_code == 200, r.text
+    return r.json()
