@@ -41,7 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser.add_argument("--version", action="version", version=f"qftlab {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=QftlabArgumentParser)
-    for name, modname in SUBCOMMANDS.items():
+    for modname in SUBCOMMANDS.values():
         try:
             mod = importlib.import_module(modname)
         except ModuleNotFoundError as exc:  # a part not built yet must not break the others

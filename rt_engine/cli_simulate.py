@@ -206,8 +206,8 @@ def _check_output(path: str | None, arg: str) -> None:
     parent = Path(path).resolve().parent
     if not parent.is_dir():
         raise CliError(f"{arg}: directory {str(parent)!r} does not exist")
-    if Path(path).is_dir():
-        raise CliError(f"{arg}: {path!r} is a directory")
+    if Path(path).is_dir() or path.endswith(("/", "\\")):
+        raise CliError(f"{arg}: {path!r} is a directory; give a file name")
 
 
 def run(args) -> int:
@@ -244,15 +244,22 @@ def _run_one(args) -> int:
     }
     if args.csv:
         t0 = time.monotonic()
-        write_csv(args.csv, res.signals)
+        try:
+            write_csv(args.csv, res.signals)
+        except OSError as exc:
+            raise CliError(f"--csv: cannot write {args.csv!r}: {exc.strerror or exc}") from None
         out["csv"] = {"path": str(args.csv), "rows": int(res.signals.shape[0]),
                       "write_s": time.monotonic() - t0}
     if args.plot:
         from qftlab.plots import write_run_html
 
         title = f"qftlab simulate — {record.name} × {record.scale:g}, {params.controller}"
-        write_run_html(args.plot, res.signals, title, meta=_clean({k: out[k] for k in (
-            "record", "scale", "controller", "dt", "steps", "indices", "reference")}))
+        keys = ("record", "scale", "controller", "dt", "steps", "indices", "reference")
+        meta = _clean({k: out[k] for k in keys})
+        try:
+            write_run_html(args.plot, res.signals, title, meta=meta)
+        except OSError as exc:
+            raise CliError(f"--plot: cannot write {args.plot!r}: {exc.strerror or exc}") from None
         out["plot"] = str(args.plot)
     out = _clean(out)
     if args.json:

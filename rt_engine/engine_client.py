@@ -154,8 +154,20 @@ class RunUploader:
     def keep_trying(self) -> bool:
         return self.first_failure is None or time.monotonic() - self.first_failure < self.give_up_s
 
-    def start(self, snapshot: dict, n_steps: int, channels: list[str]) -> None:
-        self.client.start(self.run_id, snapshot, n_steps, channels)
+    def start(self, snapshot: dict, n_steps: int, channels: list[str], wait_s: float = 30.0) -> None:
+        """Report the run started, retrying for up to ``wait_s`` (before the loop, so waiting is
+        harmless). Raises `BackendUnavailable` after that, `BackendError` if refused."""
+        t_end = time.monotonic() + wait_s
+        delay = 0.1
+        while True:
+            try:
+                self.client.start(self.run_id, snapshot, n_steps, channels)
+                return
+            except BackendUnavailable:
+                if time.monotonic() + delay > t_end:
+                    raise
+                time.sleep(delay)
+                delay = min(2.0, delay * 2)
 
     def samples(self, start: int, data: bytes) -> dict | None:
         try:

@@ -99,7 +99,10 @@ def _chain(x, d, V, P, bw, bA, bB, bC, bD, dx):
 
 @njit(cache=True)
 def _building(x, F, ag, Ab, Bb, Eb, dx):
-    for i in range(6):
+    # A = [[0, I], [-M^-1 K, -M^-1 C]] (Building.state_space): the top half is x' = v.
+    for i in range(3):
+        dx[i] = x[3 + i]
+    for i in range(3, 6):
         acc = Bb[i] * F + Eb[i] * ag
         for j in range(6):
             acc += Ab[i, j] * x[j]
@@ -159,7 +162,7 @@ def _measure(xp, fd, k, P, IP):
 
 # ---------------------------------------------------------------------------------------------
 @njit(cache=True)
-def _law(S, k, f_meas, P, IP, Ad, Bd, Cd):
+def _law(S, k, f_meas, P, IP, Ad, Bd, Cd, work):
     """One controller update and the law; returns (v_cmd, f_des)."""
     law = IP[IP_LAW]
     if law == LAW_PASSIVE:
@@ -172,7 +175,7 @@ def _law(S, k, f_meas, P, IP, Ad, Bd, Cd):
     y = P[P_DD] * e
     for i in range(nc):
         y += Cd[i] * S[o + i]
-    tmp = np.empty(nc)
+    tmp = work
     for i in range(nc):
         acc = Bd[i] * e
         for j in range(nc):
@@ -212,11 +215,11 @@ def _stage_d(x, S, k, D, theta, P):
 
 
 @njit(cache=True)
-def _sample(S, K, ag, P, IP, bw, Ab, Bb, Eb, bA, bB, bC, bD, Ad, Bd, Cd, row, dx):
+def _sample(S, K, ag, P, IP, bw, Ab, Bb, Eb, bA, bB, bC, bD, Ad, Bd, Cd, row, dx, lw):
     """Measure at t_k, command for [t_k, t_k+Ts], write the row (coupled system)."""
     k = K[0]
     D = IP[IP_DELAY]
-    x = S[:N_X]
+    x = S  # the first N_X entries of S are the continuous state
     d = _stage_d(x, S, k, D, 0.0, P)
     V_prev = S[S_V]
     att = IP[IP_ATT]
@@ -229,7 +232,7 @@ def _sample(S, K, ag, P, IP, bw, Ab, Bb, Eb, bA, bB, bC, bD, Ad, Bd, Cd, row, dx
         xp_m, f_m = 0.0, 0.0
     F = P[P_SF] * f_m
     _building(x, F, ag[k], Ab, Bb, Eb, dx)
-    v_cmd, f_des = _law(S, k, f_m, P, IP, Ad, Bd, Cd)
+    v_cmd, f_des = _law(S, k, f_m, P, IP, Ad, Bd, Cd, lw)
     if D > 0:
         o_d, o_v, L = _ring(S, k, D)
         S[o_d + k % L] = x[0] / P[P_SL]
@@ -260,7 +263,7 @@ def _sample(S, K, ag, P, IP, bw, Ab, Bb, Eb, bA, bB, bC, bD, Ad, Bd, Cd, row, dx
 def step_kernel(S, K, ag, P, IP, bw, Ab, Bb, Eb, bA, bB, bC, bD, Ad, Bd, Cd, row, work):
     """Advance the coupled system one step (RK4) and write the sample row at the new time.
 
-    ``work`` is scratch of shape (6, N_X).
+    ``work`` is scratch of shape (7, max(N_X, controller order)).
     """
     k = K[0]
     h = P[P_DT]
@@ -270,7 +273,7 @@ def step_kernel(S, K, ag, P, IP, bw, Ab, Bb, Eb, bA, bB, bC, bD, Ad, Bd, Cd, row
     a0 = ag[k]
     a1 = ag[k + 1]
     am = 0.5 * (a0 + a1)
-    x = S[:N_X]
+    x = S  # the first N_X entries of S are the continuous state
     k1, k2, k3, k4, xs = work[0], work[1], work[2], work[3], work[4]
     _coupled(x, a0, V, _stage_d(x, S, k, D, 0.0, P), fe, P, IP, bw, Ab, Bb, Eb, bA, bB, bC, bD, k1)
     for i in range(N_X):
@@ -285,7 +288,7 @@ def step_kernel(S, K, ag, P, IP, bw, Ab, Bb, Eb, bA, bB, bC, bD, Ad, Bd, Cd, row
     for i in range(N_X):
         x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     K[0] = k + 1
-    _sample(S, K, ag, P, IP, bw, Ab, Bb, Eb, bA, bB, bC, bD, Ad, Bd, Cd, row, work[5])
+    _sample(S, K, ag, P, IP, bw, Ab, Bb, Eb, bA, bB, bC, bD, Ad, Bd, Cd, row, work[5], work[6])
 
 
 @njit(cache=True)
@@ -298,12 +301,12 @@ def run_steps(S, K, n, ag, P, IP, bw, Ab, Bb, Eb, bA, bB, bC, bD, Ad, Bd, Cd, ou
 # ---------------------------------------------------------------------------------------------
 # split interface for external rigs
 @njit(cache=True)
-def _part_sample(S, K, ag, P, IP, Ab, Bb, Eb, Ad, Bd, Cd, f_m, xp_m, extra, row, dx):
+def _part_sample(S, K, ag, P, IP, Ab, Bb, Eb, Ad, Bd, Cd, f_m, xp_m, extra, row, dx, lw):
     k = K[0]
-    x = S[:N_X]
+    x = S  # the first N_X entries of S are the continuous state
     F = P[P_SF] * f_m
     _building(x, F, ag[k], Ab, Bb, Eb, dx)
-    v_cmd, f_des = _law(S, k, f_m, P, IP, Ad, Bd, Cd)
+    v_cmd, f_des = _law(S, k, f_m, P, IP, Ad, Bd, Cd, lw)
     S[S_V] = v_cmd
     S[S_FE] = f_m
     row[C_T] = k * P[P_DT]
@@ -333,7 +336,7 @@ def part_advance(S, K, ag, P, IP, Ab, Bb, Eb, Ad, Bd, Cd, f_m, xp_m, extra, row,
     a0 = ag[k]
     a1 = ag[k + 1]
     am = 0.5 * (a0 + a1)
-    x = S[:N_X]
+    x = S  # the first N_X entries of S are the continuous state
     k1, k2, k3, k4, xs = work[0], work[1], work[2], work[3], work[4]
     _building(x, F, a0, Ab, Bb, Eb, k1)
     for i in range(6):
@@ -348,7 +351,7 @@ def part_advance(S, K, ag, P, IP, Ab, Bb, Eb, Ad, Bd, Cd, f_m, xp_m, extra, row,
     for i in range(6):
         x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     K[0] = k + 1
-    _part_sample(S, K, ag, P, IP, Ab, Bb, Eb, Ad, Bd, Cd, f_m, xp_m, extra, row, work[5])
+    _part_sample(S, K, ag, P, IP, Ab, Bb, Eb, Ad, Bd, Cd, f_m, xp_m, extra, row, work[5], work[6])
 
 
 @njit(cache=True)
@@ -372,7 +375,7 @@ def sub_step(S, K, P, IP, bw, bA, bB, bC, bD, d_cmd, v_cmd, out, work):
     else:
         d = d_cmd
         V = v_cmd
-    x = S[:N_X]
+    x = S  # the first N_X entries of S are the continuous state
     k1, k2, k3, k4, xs = work[0], work[1], work[2], work[3], work[4]
     _rig_deriv(x, d, V, P, bw, bA, bB, bC, bD, k1)
     for i in range(6, N_X):
@@ -408,7 +411,8 @@ class _Model:
         self.params = params
         b = params.building()
         self.Ab, self.Bb, self.Eb = (np.ascontiguousarray(a) for a in b.state_space())
-        self.bA, self.bB, self.bC, self.bD = (np.ascontiguousarray(a) for a in state_space_blocks(params.actuator))
+        blocks = state_space_blocks(params.actuator)
+        self.bA, self.bB, self.bC, self.bD = (np.ascontiguousarray(a) for a in blocks)
         self.bw = params.damper.as_array()
         ctrl = params.effective_controller()
         if ctrl is None:
@@ -423,7 +427,8 @@ class _Model:
         P[P_FB], P[P_COUP], P[P_C12], P[P_K12] = law.feedback_sign, float(law.coupling), law.c12, law.k12
         P[P_VMAX], P[P_Z0], P[P_TAUT] = law.vmax, law.z0, params.actuator.tau_t
         P[P_WGAIN], P[P_DT], P[P_DD] = 1.0 / params.actuator.vmax, params.dt, dd
-        P[P_LVN], P[P_LCN], P[P_LVR], P[P_LCR] = r.lvdt_noise_m, r.loadcell_noise_n, r.lvdt_range_m, r.loadcell_range_n
+        P[P_LVN], P[P_LCN] = r.lvdt_noise_m, r.loadcell_noise_n
+        P[P_LVR], P[P_LCR] = r.lvdt_range_m, r.loadcell_range_n
         P[P_AA], P[P_AB] = params.damper.alpha_a, params.damper.alpha_b
         self.P = P
         IP = np.zeros(N_IP, dtype=np.int64)
@@ -434,6 +439,11 @@ class _Model:
         IP[IP_SEED] = r.seed
         self.IP = IP
         self.n_state = N_X + 2 + 2 * (r.extra_delay_steps + 2) + self.Bd.shape[0]
+
+
+def _work(m: _Model) -> np.ndarray:
+    """Scratch: 4 RK4 stages, a stage state, a derivative and the controller update."""
+    return np.zeros((7, max(N_X, m.Bd.shape[0])))
 
 
 def _check_ag(ag) -> np.ndarray:
@@ -449,7 +459,8 @@ def _check_ag(ag) -> np.ndarray:
 
 
 def _row_buffer(row_out) -> np.ndarray:
-    if not (isinstance(row_out, np.ndarray) and row_out.dtype == np.float64 and row_out.shape == (N_CHANNELS,)):
+    if not (isinstance(row_out, np.ndarray) and row_out.dtype == np.float64
+            and row_out.shape == (N_CHANNELS,)):
         raise StepperError(f"row_out: must be a float64 array of shape ({N_CHANNELS},)")
     return row_out
 
@@ -476,11 +487,11 @@ class Stepper:
         self.n_steps = self.ag.size - 1
         self.S = np.zeros(self._m.n_state)
         self.K = np.zeros(1, dtype=np.int64)
-        self._work = np.zeros((6, N_X))
+        self._work = _work(self._m)
         self.initial_row = np.zeros(N_CHANNELS)
         m = self._m
         _sample(self.S, self.K, self.ag, m.P, m.IP, m.bw, m.Ab, m.Bb, m.Eb, m.bA, m.bB, m.bC, m.bD,
-                m.Ad, m.Bd, m.Cd, self.initial_row, self._work[5])
+                m.Ad, m.Bd, m.Cd, self.initial_row, self._work[5], self._work[6])
 
     @property
     def k(self) -> int:
@@ -544,12 +555,12 @@ class PartitionedStepper:
         self.n_steps = self.ag.size - 1
         self.S = np.zeros(self._m.n_state)
         self.K = np.zeros(1, dtype=np.int64)
-        self._work = np.zeros((6, N_X))
+        self._work = _work(self._m)
         self._extra = np.zeros(4)
         self.initial_row = np.zeros(N_CHANNELS)
         m = self._m
         _part_sample(self.S, self.K, self.ag, m.P, m.IP, m.Ab, m.Bb, m.Eb, m.Ad, m.Bd, m.Cd, 0.0, 0.0,
-                     self._extra, self.initial_row, self._work[5])
+                     self._extra, self.initial_row, self._work[5], self._work[6])
 
     @property
     def k(self) -> int:
@@ -605,7 +616,7 @@ class Substructure:
         self.params = params
         self.S = np.zeros(self._m.n_state)
         self.K = np.zeros(1, dtype=np.int64)
-        self._work = np.zeros((6, N_X))
+        self._work = _work(self._m)
         self._out = np.zeros(6)
 
     @property
@@ -640,6 +651,7 @@ class Substructure:
                 raise StepperError(f"{name}: must be finite, got {v!r}")
         v = min(max(float(v_cmd), 0.0), self.params.law.vmax)
         m = self._m
-        sub_step(self.S, self.K, m.P, m.IP, m.bw, m.bA, m.bB, m.bC, m.bD, float(xp_des), v, self._out, self._work)
+        sub_step(self.S, self.K, m.P, m.IP, m.bw, m.bA, m.bB, m.bC, m.bD, float(xp_des), v, self._out,
+                 self._work)
         o = self._out
         return float(o[0]), float(o[1]), float(o[2]), float(o[3]), float(o[4]), float(o[5])

@@ -78,7 +78,8 @@ class Realism:
     loadcell_range_n: float = 3000.0
 
     def __post_init__(self):
-        object.__setattr__(self, "lvdt_noise_m", _number(self.lvdt_noise_m, "realism.lvdt_noise_m", nonneg=True))
+        object.__setattr__(self, "lvdt_noise_m",
+                           _number(self.lvdt_noise_m, "realism.lvdt_noise_m", nonneg=True))
         object.__setattr__(self, "loadcell_noise_n",
                            _number(self.loadcell_noise_n, "realism.loadcell_noise_n", nonneg=True))
         if self.adc_bits is not None:
@@ -222,8 +223,9 @@ class SimulationParams:
             raise ParamsError(f"integrator: unknown {self.integrator!r}; choose from {list(INTEGRATORS)}")
         limit = self.dt_limit()
         if dt >= limit:
-            raise ParamsError(f"dt: {dt:g} s is above the RK4 stability limit {limit:.6g} s of the linear "
-                              f"blocks (fastest |eigenvalue| {self._fastest():.0f} rad/s); use dt < {limit:.6g}")
+            raise ParamsError(f"dt: {dt:g} s is above the RK4 stability limit {limit:.6g} s of the "
+                              f"linear blocks (fastest |eigenvalue| {self._fastest():.0f} rad/s); "
+                              f"use dt < {limit:.6g}")
 
     # --- derived -----------------------------------------------------------------------
     def building(self) -> Building:

@@ -132,9 +132,11 @@ def simulate(record, params: SimulationParams | None = None, duration: float | N
     if ag.size < 2:
         raise SimulateError(f"duration: {duration!r} s is shorter than one step of {params.dt:g} s")
     signals, wall = _run(params, ag, progress)
-    ref = _reference(record, ag, params, duration) if reference or params.controller == "uncontrolled" else None
+    want_ref = reference or params.controller == "uncontrolled"
+    ref = _reference(record, ag, params, duration) if want_ref else None
     ref_vals = None if ref is None else {k: ref[k] for k in ("uncontrolled_peak_acc", "uncontrolled_rms_acc")}
     indices = compute_indices(signals, ref_vals, params)
-    return SimulationResult(signals=signals, params=params, record_name=record.name, scale=float(record.scale),
-                            dt=params.dt, steps=signals.shape[0] - 1, wall_s=wall, indices=indices,
+    return SimulationResult(signals=signals, params=params, record_name=record.name,
+                            scale=float(record.scale), dt=params.dt, steps=signals.shape[0] - 1,
+                            wall_s=wall, indices=indices,
                             reference=ref if reference else None)

@@ -131,8 +131,8 @@ def start(session: Session, run: Run, snapshot: dict, n_steps: int, channels: li
 def _insert_ignore(session: Session, values: dict) -> bool:
     dialect = session.get_bind().dialect.name
     mod = postgresql if dialect == "postgresql" else sqlite
-    stmt = mod.insert(RunSignalChunk).values(**values).on_conflict_do_nothing()
-    return session.execute(stmt).rowcount == 1
+    stmt = mod.insert(RunSignalChunk).values(**values).on_conflict_do_nothing().returning(RunSignalChunk.start)
+    return session.execute(stmt).first() is not None   # (rowcount is -1 here with psycopg 3)
 
 
 def store_samples(session: Session, run: Run, start_row: int, body: bytes) -> tuple[np.ndarray, int]:

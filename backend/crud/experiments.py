@@ -39,7 +39,6 @@ def normalise_spec(session: Session, spec: ExperimentSpec, record: Record) -> di
     """The stored run spec (contracts.md §2): record by name, controller_tf resolved, defaults filled."""
     d = spec.model_dump(mode="json", exclude={"name", "priority", "batch"})
     d["record"] = record.name
-    d["record_id"] = record.id
     if spec.design_id is not None:
         design = session.get(Design, spec.design_id)
         if design is None:
@@ -49,7 +48,25 @@ def normalise_spec(session: Session, spec: ExperimentSpec, record: Record) -> di
         d["controller_tf"] = tf_to_json(design.controller_tf)
     else:
         d["controller_tf"] = tf_to_json(spec.controller_tf)
+    check_params(d)
     return d
+
+
+def check_params(d: dict) -> None:
+    """The core's own parameter checks (e.g. dt against the RK4 stability limit), as a 422."""
+    try:
+        from rt_engine.params import SimulationParams
+    except ImportError:   # the core is not installed: the schema checks stand alone
+        return
+    try:
+        SimulationParams(dt=d["dt"], controller=d["controller"], scale=d["scale"], law=dict(d["law"]),
+                         controller_tf=d["controller_tf"], realism=dict(d["realism"]))
+    except (ValueError, TypeError) as exc:
+        msg = str(exc)
+        field = msg.split(":", 1)[0].strip()
+        ok = field and all(part.isidentifier() for part in field.split("."))
+        loc = ("body", *field.split(".")) if ok else ("body",)
+        raise Invalid(loc, msg.split(":", 1)[1].strip() if ok and ":" in msg else msg) from None
 
 
 def create_experiment(session: Session, body: ExperimentCreate, actor: str, user_id: int | None):

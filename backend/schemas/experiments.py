@@ -14,7 +14,8 @@ ControllerName = Literal["uncontrolled", "passive-off", "passive-on", "clipped-q
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
 # a complex number: a real, or [re, im]
 ComplexIn = FiniteFloat | Annotated[list[FiniteFloat], Field(min_length=2, max_length=2)]
-MAX_DT = 8e-4   # RK4 with the compensator poles (|lambda| ~ 2920 rad/s) is unstable at 1e-3 (MODEL.md)
+MAX_DT = 1e-2   # coarse bound; the RK4 stability limit (~8.9e-4 s, MODEL.md) is checked by rt_engine.params
+MAX_DURATION_S = 600.0   # the engine's limit (rt_engine.engine.MAX_DURATION_S)
 
 
 class UploadRef(Strict):
@@ -59,8 +60,8 @@ class ExperimentSpec(Strict):
     rig: str = Field(default="virtual", min_length=1, max_length=100)
     mode: Literal["fast", "realtime"] = "fast"
     dt: float = Field(default=5e-4, gt=0, le=MAX_DT, allow_inf_nan=False,
-                      description=f"loop step, s (RK4 stability: <= {MAX_DT})")
-    duration: float | None = Field(default=None, gt=0, le=3600, allow_inf_nan=False)
+                      description="loop step, s (must be below the RK4 stability limit, ~8.9e-4)")
+    duration: float | None = Field(default=None, gt=0, le=MAX_DURATION_S, allow_inf_nan=False)
     limits: dict[str, FiniteFloat] = Field(default_factory=dict, max_length=50)
     realism: Realism = Field(default_factory=Realism)
 

@@ -56,7 +56,9 @@ class DesignsPublic(BaseModel):
     count: int
 
 
-class RigIn(Strict):
+class RigIn(BaseModel):
+    """A rig an engine advertises (extra fields, e.g. an address, are kept out of the DB)."""
+
     name: str = Field(min_length=1, max_length=100)
     kind: str = Field(default="virtual", min_length=1, max_length=32)
     hardware: bool = False

@@ -55,6 +55,19 @@ export class SignalPlots {
     this.onZoom = opts.onZoom;
     this.drawn = false;
     this.redraws = 0;
+    // panels scrolled out of view are skipped by extend() and caught up when they return
+    this.visible = new Set(this.panels.map((p) => p.id));
+    this.stale = new Set();
+    if (opts.onlyVisible && typeof IntersectionObserver !== "undefined") {
+      this.observer = new IntersectionObserver((entries) => {
+        for (const e of entries) {
+          const id = e.target.id.replace(/^plot-/, "");
+          if (e.isIntersecting) this.visible.add(id);
+          else this.visible.delete(id);
+        }
+      });
+      Object.values(this.divs).forEach((d) => this.observer.observe(d));
+    }
   }
 
   layoutFor(p) {
@@ -76,13 +89,16 @@ export class SignalPlots {
       y,
       yaxis: axis || "y",
       line: { width: 1.2, color: COLORS[i % COLORS.length], dash: axis === "y2" ? "dot" : "solid" },
+      visible: name === "f_des" ? "legendonly" : true,
       hovertemplate: `%{y:.4g} ${unit}<extra>${label(name)}</extra>`,
     };
   }
 
   /** Full redraw (Plotly.react) from columns, decimated to maxPoints per trace. */
-  setData(cols) {
+  setData(cols, only = null) {
     for (const p of this.panels) {
+      if (only && !only.has(p.id)) continue;
+      this.stale.delete(p.id);
       const xRaw = column(cols, p.x);
       const traces = p.y.map(([name], i) => {
         const yRaw = column(cols, name);
@@ -106,6 +122,10 @@ export class SignalPlots {
       return;
     }
     for (const p of this.panels) {
+      if (!this.visible.has(p.id) || this.stale.has(p.id)) {
+        this.stale.add(p.id);
+        continue;
+      }
       const xRaw = scaleArr(column(cols, p.x), p.x);
       if (!xRaw.length) continue;
       const xs = [];
@@ -135,7 +155,14 @@ export class SignalPlots {
     });
   }
 
+  /** Panels that missed updates while out of view and are visible again. */
+  catchUp() {
+    const ids = [...this.stale].filter((id) => this.visible.has(id));
+    return ids.length ? new Set(ids) : null;
+  }
+
   destroy() {
+    if (this.observer) this.observer.disconnect();
     for (const d of Object.values(this.divs)) Plotly.purge(d);
     this.grid.remove();
   }

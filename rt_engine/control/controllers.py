@@ -111,7 +111,8 @@ class ControllerTF:
         """JSON dict: real roots as floats, complex ones as ``[re, im]``."""
         def enc(r: complex):
             return r.real if r.imag == 0.0 else [r.real, r.imag]
-        return {"gain": self.gain, "zeros": [enc(z) for z in self.zeros], "poles": [enc(p) for p in self.poles]}
+        return {"gain": self.gain, "zeros": [enc(z) for z in self.zeros],
+                "poles": [enc(p) for p in self.poles]}
 
     @classmethod
     def from_dict(cls, d: dict) -> ControllerTF:

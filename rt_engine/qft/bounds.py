@@ -302,6 +302,9 @@ def margin_db(mag_db: float, a_lo: np.ndarray, a_hi: np.ndarray) -> float:
     inside = (mag_db >= lo_db) & (mag_db <= hi_db)
     if np.any(inside):
         k = int(np.argmax(inside))
-        return float(min(mag_db - lo_db[k], hi_db[k] - mag_db))
+        with np.errstate(invalid="ignore"):
+            d_lo = mag_db - lo_db[k] if np.isfinite(lo_db[k]) else np.inf
+            d_hi = hi_db[k] - mag_db if np.isfinite(hi_db[k]) else np.inf
+        return float(min(d_lo, d_hi))
     d = np.where(mag_db < lo_db, lo_db - mag_db, mag_db - hi_db)
     return -float(np.min(d))

@@ -59,11 +59,14 @@ def _summary(res: dict) -> str:
     st = res["stability"]
     if st.get("checked"):
         lines.append(f"  stability: nominal {'stable' if st['nominal'] else 'UNSTABLE'}, "
-                     f"{st['n_unstable_plants']} unstable template plants; Nyquist agrees: {st['checks_agree']}")
+                     f"{st['n_unstable_plants']} unstable template plants; "
+                     f"Nyquist agrees: {st['checks_agree']}")
     for v in res["validation"]:
-        lines.append(f"  {v['spec']}: dense-grid worst margin {v['margin_db']} dB ({'ok' if v['ok'] else 'VIOLATED'})")
+        ok = "ok" if v["ok"] else "VIOLATED"
+        lines.append(f"  {v['spec']}: dense-grid worst margin {v['margin_db']} dB ({ok})")
     v = res["verdict"]
-    lines.append(f"verdict: {'OK' if v['ok'] else 'NOT OK'}" + ("" if v["ok"] else ": " + "; ".join(v["summary"])))
+    tail = "" if v["ok"] else ": " + "; ".join(v["summary"])
+    lines.append(f"verdict: {'OK' if v['ok'] else 'NOT OK'}{tail}")
     if "auto" in res:
         a = res["auto"]
         lines.append(f"auto: {a['message']} in {a['elapsed_s']:.2f} s")

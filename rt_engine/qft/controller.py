@@ -123,13 +123,13 @@ class Zpk:
         """Parse ``{"gain", "zeros", "poles", "delay"?}`` (or ``{"num", "den"}``)."""
         if not isinstance(raw, Mapping):
             raise DesignError(f"{field_name}: expected an object with gain, zeros, poles")
-        unknown = set(raw) - {"gain", "zeros", "poles", "delay", "num", "den"}
+        unknown = set(raw) - {"gain", "zeros", "poles", "delay", "num", "den", "hf_gain", "hf_gain_db"}
         if unknown:
             raise DesignError(f"{field_name}.{sorted(unknown)[0]}: unknown field")
         delay = raw.get("delay", 0.0) or 0.0
         if isinstance(delay, bool) or not isinstance(delay, int | float):
             raise DesignError(f"{field_name}.delay: must be a number >= 0")
-        if "num" in raw or "den" in raw:
+        if "gain" not in raw and ("num" in raw or "den" in raw):
             try:
                 num = np.atleast_1d(np.asarray(raw.get("num"), dtype=float))
                 den = np.atleast_1d(np.asarray(raw.get("den"), dtype=float))

@@ -11,7 +11,7 @@ import numpy as np
 
 from rt_engine.qft.bounds import allowed_at, compute_bounds, margin_db
 from rt_engine.qft.controller import Zpk
-from rt_engine.qft.plant import DesignError, nichols, polyval_batch
+from rt_engine.qft.plant import DesignError, nichols
 from rt_engine.qft.specs import closed_loop
 
 __all__ = ["Evaluator", "closed_loop_poles", "nyquist_unstable_count", "pade"]
@@ -242,7 +242,8 @@ class Evaluator:
                             "ok": bool(np.min(m) >= -1e-9), "with_prefilter": False})
                 continue
             worst = v.max(axis=1)
-            m = 20 * np.log10(w / worst)
+            with np.errstate(divide="ignore"):
+                m = 20 * np.log10(w / worst)
             k = int(np.argmin(m))
             out.append({"spec": s.name, "type": s.type, "worst_db": _db(worst).tolist(),
                         "bound_db": _db(w).tolist(), "margin_db": float(m[k]),
@@ -272,7 +273,8 @@ class Evaluator:
         ph = np.degrees(np.unwrap(np.angle(L0)))
         if ph.size:   # place the curve so its design-frequency points sit in (−360, 0]
             ph -= 360.0 * np.ceil(ph[0] / 360.0) if ph[0] > 0 else 0.0
-        return {"f_hz": (self.dense / (2 * np.pi)).tolist(), "phase_deg": ph.tolist(), "mag_db": _db(L0).tolist()}
+        return {"f_hz": (self.dense / (2 * np.pi)).tolist(), "phase_deg": ph.tolist(),
+                "mag_db": _db(L0).tolist()}
 
 
 def _db(x):

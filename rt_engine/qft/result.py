@@ -69,7 +69,6 @@ def build_result(design, ev, G: Zpk | None, auto_report: dict | None = None) -> 
     auto_report : dict, optional
         The automatic loop shaper's report.
     """
-    f_hz = ev.omegas / (2 * np.pi)
     omega_hf = 10 * float(ev.omegas.max())
     static = getattr(ev, "_static_json", None)
     if static is None:
@@ -155,7 +154,8 @@ def analyse(ev, G: Zpk, F: Zpk | None = None) -> dict:
             if not p["per_spec_ok"][n]:
                 summary.append(f"{n} violated at {p['f_hz']:g} Hz (margin {p['per_spec'][n]} dB)")
     if robust is False:
-        summary.append(f"closed loop unstable for {stab['n_unstable_plants']} of {ev.P.shape[1]} template plants")
+        n_bad = stab["n_unstable_plants"]
+        summary.append(f"closed loop unstable for {n_bad} of {ev.P.shape[1]} template plants")
     if robust is not None and not stab["nominal"]:
         summary.append("nominal closed loop unstable")
     for v in val:

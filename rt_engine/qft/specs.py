@@ -156,7 +156,8 @@ def parse_spec(raw, index: int) -> Spec:
         raise DesignError(f"{fld}.type: missing; one of {', '.join(SPEC_TYPES)}")
     typ = _ALIASES.get(typ.lower(), typ.lower())
     if typ not in SPEC_TYPES:
-        raise DesignError(f"{fld}.type: unknown spec type {raw.get('type')!r}; one of {', '.join(SPEC_TYPES)}")
+        raise DesignError(f"{fld}.type: unknown spec type {raw.get('type')!r}; "
+                          f"one of {', '.join(SPEC_TYPES)}")
     name = raw.get("name") or typ
     if not isinstance(name, str):
         raise DesignError(f"{fld}.name: must be a string")

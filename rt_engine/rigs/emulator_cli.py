@@ -3,6 +3,7 @@ SIGTERM/SIGINT; prints ``rig-emulator listening on HOST:PORT`` once ready."""
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 
@@ -16,6 +17,8 @@ def add_parser(subparsers) -> None:
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
     p.add_argument("--watchdog-ms", type=float, default=10.0,
                    help="command watchdog: no valid command within this time -> safe state (default 10)")
+    p.add_argument("--rt-priority", type=int, default=None, metavar="P",
+                   help="run under SCHED_FIFO priority P (1-99) if permitted (a rig controller is a real-time task)")
     p.set_defaults(func=run)
 
 
@@ -33,13 +36,22 @@ def run(args) -> int:
         raise CliError(f"--port: cannot bind {args.host}:{args.port}: {exc.strerror or exc}") from None
 
     emu.warm_up()
+    rt = ""
+    if args.rt_priority is not None:
+        if not 1 <= args.rt_priority <= 99:
+            raise CliError(f"--rt-priority: must be in 1..99, got {args.rt_priority}")
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.rt_priority))
+            rt = f", SCHED_FIFO {args.rt_priority}"
+        except (OSError, AttributeError) as exc:
+            rt = f", SCHED_FIFO not permitted: {exc}"
 
     def _stop(signum, frame):
         emu.stop_event.set()
 
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
-    print(f"rig-emulator listening on {host}:{port} (watchdog {args.watchdog_ms:g} ms)", flush=True)
+    print(f"rig-emulator listening on {host}:{port} (watchdog {args.watchdog_ms:g} ms{rt})", flush=True)
     try:
         emu.serve_forever()
     finally:

@@ -49,6 +49,10 @@ BAD = [
     (["--controller-tf", '{"gain": 0, "zeros": [], "poles": [-1]}'], "--controller-tf"),
     (["--feedback-sign", "2"], "--feedback-sign"),
     (["--csv", "/nonexistent-dir/x.csv"], "--csv"),
+    (["--csv", "/tmp/"], "--csv"),
+    (["--plot", "/tmp"], "--plot"),
+    (["--table", "--csv", "x.csv"], "--table"),
+    (["--duration", "1e-4"], "--duration"),                  # shorter than one step
 ]
 
 

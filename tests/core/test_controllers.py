@@ -132,7 +132,8 @@ def test_model_law_voltage_clip():
 
 
 @pytest.mark.parametrize("kwargs, field", [(dict(sc=0.0), "sc"), (dict(feedback_sign=2), "feedback_sign"),
-                                           (dict(vmax=float("nan")), "vmax"), (dict(coupling="yes"), "coupling")],
+                                           (dict(vmax=float("nan")), "vmax"),
+                                           (dict(coupling="yes"), "coupling")],
                          ids=["sc-zero", "sign-2", "vmax-nan", "coupling-text"])
 def test_bad_law_param(kwargs, field):
     with pytest.raises(LawError, match=f"law.{field}"):

@@ -14,12 +14,13 @@ export const title = "Live run";
 
 const TARGET_FPS = 30;
 const CAPACITY = 150000;
+const MAX_POINTS = 800; // per trace on screen: every k-th received row in window mode
 
 let st = null;
 
 function newState() {
   return {
-    unsub: null, raf: 0, buf: null, plots: null, drawnTotal: 0, windowSec: 10, mode: "window",
+    unsub: null, raf: 0, buf: null, stride: 1, plots: null, drawnTotal: 0, windowSec: 10, mode: "window",
     lastDraw: 0, frames: 0, drawn: 0, t0: performance.now(), status: null, err: { n: 0, sq: 0, peak: 0, ref: 0 },
     dirty: false, ended: false, run: null, telemetry: null, lastTelemetry: null,
   };
@@ -72,7 +73,7 @@ export async function render(root, route, session) {
       h("a", { class: "button", href: `#/runs/${id}` }, "Run detail")),
     stats, plotRoot,
     h("section", { class: "card" }, h("h2", {}, "Timing telemetry"), teleText, teleDiv));
-  st.plots = new SignalPlots(plotRoot, { panels: panelsWanted || PANELS.map((p) => p.id), maxPoints: 4000 });
+  st.plots = new SignalPlots(plotRoot, { panels: panelsWanted || PANELS.map((p) => p.id), maxPoints: MAX_POINTS, onlyVisible: true });
   st.els = { banner, stats, teleDiv, teleText, badge: root.querySelector("#live-badge") };
   window.__qftlab.live = {
     get frames() { return st ? st.drawn : 0; },
@@ -177,16 +178,22 @@ function draw(s) {
   const b = s.buf;
   if (b && b.length) {
     const names = b.channels;
-    if (s.mode === "full" || s.drawnTotal < 0 || !s.plots.drawn || b.total - s.drawnTotal > b.length) {
-      s.plots.setData(b.window(names, s.mode === "full" ? Infinity : s.windowSec));
+    const win = s.mode === "full" ? Infinity : s.windowSec;
+    const rows = rowsPerWindow(b, s.windowSec);
+    const k = s.mode === "full" ? 1 : Math.max(1, Math.ceil(rows / MAX_POINTS));
+    if (s.mode === "full" || s.drawnTotal < 0 || !s.plots.drawn || k !== s.stride || b.total - s.drawnTotal > b.length) {
+      s.stride = k;
+      s.plots.setData(strided(b.window(names, win), k, b.total));
     } else if (b.total > s.drawnTotal) {
+      const back = s.plots.catchUp();
+      if (back) s.plots.setData(strided(b.window(names, win), k, b.total), back);
       const n = b.total - s.drawnTotal;
       const cols = {};
       for (const c of names) {
         const col = b.column(c);
         cols[c] = col.subarray(col.length - n);
       }
-      s.plots.extend(cols, maxPointsFor(b, s.windowSec));
+      s.plots.extend(strided(cols, k, b.total), Math.ceil(rows / k));
     }
     s.drawnTotal = b.total;
     drawStats(s);
@@ -195,6 +202,24 @@ function draw(s) {
     drawTelemetry(s.els.teleDiv, s.els.teleText, s.telemetry);
     s.lastTelemetry = s.telemetry;
   }
+}
+
+/** Keep the rows whose global index (total - len + i) is a multiple of k: stable across frames. */
+function strided(cols, k, total) {
+  if (k <= 1) return cols;
+  const out = {};
+  for (const [name, a] of Object.entries(cols)) {
+    const first = total - a.length;
+    const start = (k - (first % k)) % k;
+    const r = new Float64Array(Math.max(0, Math.ceil((a.length - start) / k)));
+    for (let i = start, j = 0; i < a.length; i += k, j++) r[j] = a[i];
+    out[name] = r;
+  }
+  return out;
+}
+
+function rowsPerWindow(b, seconds) {
+  return maxPointsFor(b, seconds);
 }
 
 function maxPointsFor(b, seconds) {

@@ -17,6 +17,9 @@ def test_one_spec_queues_one_run_with_the_full_spec(client, operator):
     assert run["spec"]["scale"] == 0.3 and run["spec"]["dt"] == 2.5e-4
     assert run["spec"]["law"] == {"sc": 175.1, "feedback_sign": -1, "coupling": True}
     assert run["spec"]["realism"]["adc_bits"] is None and run["spec"]["rig"] == "virtual"
+    from rt_engine.engine import SPEC_KEYS
+
+    assert set(run["spec"]) <= SPEC_KEYS    # the engine refuses unknown spec fields
 
 
 def test_batch_is_records_times_controllers(client, operator):
@@ -35,7 +38,9 @@ def test_batch_is_records_times_controllers(client, operator):
     ({"scale": 0}, ["body", "scale"], "greater than 0"),
     ({"scale": -1}, ["body", "scale"], "greater than 0"),
     ({"dt": 0}, ["body", "dt"], "greater than 0"),
-    ({"dt": 1e-3}, ["body", "dt"], "less than or equal"),
+    ({"dt": 1e-3}, ["body", "dt"], "stability"),
+    ({"dt": 0.1}, ["body", "dt"], "less than or equal"),
+    ({"duration": 601}, ["body", "duration"], "less than or equal"),
     ({"controller": "pid"}, ["body", "controller"], "clipped-qft"),
     ({"record": "atlantis"}, ["body", "record"], "unknown record"),
     ({"rig": "moon-rig"}, ["body", "rig"], "unknown rig"),

@@ -1,0 +1,120 @@
+"""QFT toolbox speed: bounds (3 freqs × 720 phases × 1000-point template) vs a per-point Python loop,
+re-evaluation after one loop-shaping edit, automatic loop shaping of each paper preset.
+
+Run: .venv/bin/python benchmarks/bench_qft.py   (targets: bounds ≤ 10 ms, re-eval ≤ 16 ms, auto ≤ 5 s)
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from rt_engine.qft.bounds import compute_bounds
+from rt_engine.qft.design import evaluate_design, evaluator_for, parse_description
+from rt_engine.qft.specs import parse_spec
+
+
+def best_of(fn, n=5):
+    ts = []
+    for _ in range(n):
+        t = time.monotonic()
+        fn()
+        ts.append(time.monotonic() - t)
+    return min(ts)
+
+
+def loop_bounds(specs, omegas, P, P0, psi_deg):
+    """Straightforward baseline: per frequency, per phase, per point, closed-form roots in Python."""
+    out = []
+    for f, omega in enumerate(omegas):
+        p0 = abs(P0[f])
+        th0 = math.atan2(P0[f].imag, P0[f].real)
+        rows = []
+        for psi in psi_deg:
+            forb = []
+            for s in specs:
+                w = float(s.weight(np.array([omega]))[0])
+                w2 = w * w
+                for Pi in P[f]:
+                    r = abs(Pi) / p0
+                    c = math.cos(math.radians(psi) + math.atan2(Pi.imag, Pi.real) - th0)
+                    if s.type == "stability":
+                        A, B, C = r * r * (w2 - 1), 2 * w2 * r * c, w2
+                    else:
+                        A, B, C = w2 * r * r, 2 * w2 * r * c, w2 - (p0 * r) ** 2
+                    d = B * B - 4 * A * C
+                    if A > 0 and d > 0:
+                        sq = math.sqrt(d)
+                        lo, hi = (-B - sq) / (2 * A), (-B + sq) / (2 * A)
+                        if hi > 0:
+                            forb.append((max(lo, 0.0), hi))
+            forb.sort()
+            gaps, cur = [], 0.0
+            for lo, hi in forb:
+                if lo > cur:
+                    gaps.append((cur, lo))
+                cur = max(cur, hi)
+            gaps.append((cur, math.inf))
+            rows.append(gaps)
+        out.append(rows)
+    return out
+
+
+def main():
+    d = parse_description({"preset": "paper-clipped", "params": {
+        "m1": 115.66, "c11": {"interval": [41.36 * 0.95, 41.36 * 1.05], "n": 40},
+        "k11": {"interval": [56720 * 0.95, 56720 * 1.05], "n": 25}}})
+    P, P0 = d.plant.response(d.omegas), d.plant.nominal_response(d.omegas)
+    psi = -np.arange(720) * 0.5
+    print(f"template: {P.shape[1]} points × {P.shape[0]} frequencies × {psi.size} phases")
+    for label, specs in (("W1 only", d.specs[:1]), ("W1 + W3 (preset)", d.specs)):
+        compute_bounds(specs, d.omegas, P, P0, psi, method="numba")     # compile / warm
+        t_np = best_of(lambda s=specs: compute_bounds(s, d.omegas, P, P0, psi, method="numpy"))
+        t_nb = best_of(lambda s=specs: compute_bounds(s, d.omegas, P, P0, psi, method="numba"))
+        t_loop = best_of(lambda s=specs: loop_bounds(s, d.omegas, P, P0, psi), n=1)
+        print(f"bounds {label}: numpy {t_np * 1e3:.1f} ms, numba {t_nb * 1e3:.1f} ms, "
+              f"python loop {t_loop * 1e3:.0f} ms  (loop/numpy {t_loop / t_np:.0f}x, loop/numba "
+              f"{t_loop / t_nb:.0f}x)  target <= 10 ms")
+    spec = parse_spec({"type": "stability", "weight": 2}, 0)
+    assert spec.type == "stability"
+
+    for preset in ("paper-clipped", "paper-model"):
+        base = {"preset": preset}
+        evaluate_design(base)                      # builds and caches the evaluator
+        ctrl = evaluate_design(base)["controller"]
+        edits = [dict(ctrl, gain=ctrl["gain"] * (1 + 0.01 * k)) for k in range(10)]
+        ts = []
+        for e in edits:
+            t = time.monotonic()
+            evaluate_design({**base, "controller": e})
+            ts.append(time.monotonic() - t)
+        ev = evaluator_for(parse_description(base))
+
+        def cold(ev=ev):
+            type(ev)(ev.plant, ev.omegas, ev.specs, ev.phase_deg, ev.dense)
+        t_cold = best_of(cold, n=3)
+        print(f"{preset}: re-evaluation after one edit (evaluate_design, JSON out) median "
+              f"{np.median(ts) * 1e3:.1f} ms, max {max(ts) * 1e3:.1f} ms (target <= 16 ms); "
+              f"controller-independent precompute {t_cold * 1e3:.1f} ms")
+        t = time.monotonic()
+        r = evaluate_design({**base, "auto": True})
+        t_auto = time.monotonic() - t
+        a = r["auto"]
+        print(f"{preset}: autoshape {t_auto:.2f} s (target <= 5 s): {a['message']}; "
+              f"HF gain {a['hf_gain']:.3g} vs paper {a['seed_hf_gain']:.3g}")
+    fb = {"plant": {"num": ["k"], "den": [1, "a", 0]},
+          "params": {"k": {"interval": [1, 10], "n": 4}, "a": {"interval": [1, 5], "n": 4}},
+          "frequencies_hz": [0.02, 0.1, 0.5, 2],
+          "specs": [{"type": "stability", "weight": 1.3},
+                    {"type": "sensitivity", "weight": {"table": [[0.01, 0.05], [0.1, 0.5], [1, 1.3]]}}],
+          "controller": {"gain": 1, "zeros": [-1], "poles": [-10]}, "auto": {"time_limit_s": 4}}
+    t = time.monotonic()
+    r = evaluate_design(fb)
+    print(f"feedback-needing test problem: autoshape {time.monotonic() - t:.2f} s: {r['auto']['message']}, "
+          f"HF gain {r['auto']['hf_gain']:.3g}")
+
+
+if __name__ == "__main__":
+    main()

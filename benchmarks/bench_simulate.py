@@ -1,0 +1,123 @@
+"""Speed of the batch simulator (numba RK4 kernel) against scipy's solve_ivp on the same equations.
+
+Prints, in one run: numba compile / cache-load time; the wall time of a full 40 s El Centro
+simulation at 0.5 ms for each controller (best of 3 after a warm-up) and its real-time factor;
+then the same coupled equations integrated by ``scipy.integrate.solve_ivp`` (RK45, rtol 1e-9,
+voltage held per step, the controller sampled as in the kernel), the time ratio and the
+agreement of the indices.
+
+    .venv/bin/python benchmarks/bench_simulate.py [--ivp-seconds 10]
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+SNIPPET = ("import time; t0 = time.monotonic(); import numpy as np; from rt_engine.hybrid import Stepper; "
+           "from rt_engine.params import SimulationParams; t1 = time.monotonic(); "
+           "Stepper(SimulationParams(), np.zeros(10)).run(np.zeros((5, 21))); "
+           "print(t1 - t0, time.monotonic() - t1)")
+
+
+def _fresh_process_load() -> tuple[float, float]:
+    out = subprocess.run([sys.executable, "-c", SNIPPET], capture_output=True, text=True, check=True)
+    imp, first = (float(v) for v in out.stdout.split())
+    return imp, first
+
+
+def _ivp_run(params, ag, steps):
+    """The coupled derivative of the kernel integrated step by step by solve_ivp (RK45)."""
+    from scipy.integrate import solve_ivp
+
+    from rt_engine import hybrid as H
+    from rt_engine.channels import N_CHANNELS
+
+    st = H.Stepper(params, ag[:steps + 1])
+    m = st._m
+    dt = params.dt
+    out = np.empty((steps + 1, N_CHANNELS))
+    out[0] = st.initial_row
+    dx = np.zeros(H.N_X)
+    for k in range(steps):
+        V, fe, a0, a1 = st.S[H.S_V], st.S[H.S_FE], ag[k], ag[k + 1]
+        t0 = k * dt
+
+        def f(t, x, V=V, fe=fe, a0=a0, a1=a1, t0=t0):
+            agt = a0 + (a1 - a0) * (t - t0) / dt
+            H._coupled(x, agt, V, x[0] / params.s_l, fe, m.P, m.IP, m.bw, m.Ab, m.Bb, m.Eb,
+                       m.bA, m.bB, m.bC, m.bD, dx)
+            return dx.copy()
+
+        sol = solve_ivp(f, (t0, t0 + dt), st.S[:H.N_X].copy(), method="RK45", rtol=1e-9, atol=1e-13)
+        st.S[:H.N_X] = sol.y[:, -1]
+        st.K[0] = k + 1
+        H._sample(st.S, st.K, st.ag, m.P, m.IP, m.bw, m.Ab, m.Bb, m.Eb, m.bA, m.bB, m.bC, m.bD,
+                  m.Ad, m.Bd, m.Cd, out[k + 1], st._work[5], st._work[6])
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--ivp-seconds", type=float, default=10.0, help="record seconds for the solve_ivp runs")
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args(argv)
+
+    imp, first = _fresh_process_load()
+    print(f"fresh process: import {imp * 1e3:.0f} ms, first kernel call (compile or cache load) "
+          f"{first * 1e3:.0f} ms")
+
+    from rt_engine.channels import N_CHANNELS
+    from rt_engine.hybrid import Stepper
+    from rt_engine.indices import compute_indices
+    from rt_engine.model.ground_motion import load_record
+    from rt_engine.params import SimulationParams
+
+    rec = load_record("elcentro", 0.4)
+    dt = 5e-4
+    ag = rec.resample(dt)
+    n = ag.size - 1
+    print(f"El Centro x 0.4: {n} steps of {dt * 1e3:g} ms = {n * dt:.2f} s of record")
+    print(f"{'controller':<14}{'best ms':>9}{'median ms':>11}{'x real time':>13}")
+    runs = {}
+    for c in ("uncontrolled", "passive-off", "passive-on", "clipped-qft", "model-qft"):
+        p = SimulationParams(controller=c, dt=dt)
+        times = []
+        for _ in range(args.repeat + 1):              # the first one is the warm-up
+            st = Stepper(p, ag)
+            out = np.empty((n + 1, N_CHANNELS))
+            out[0] = st.initial_row
+            t0 = time.monotonic()
+            st.run(out[1:])
+            times.append(time.monotonic() - t0)
+        best, med = min(times[1:]), float(np.median(times[1:]))
+        runs[c] = out
+        print(f"{c:<14}{best * 1e3:>9.1f}{med * 1e3:>11.1f}{n * dt / best:>13.0f}")
+
+    m = int(round(args.ivp_seconds / dt))
+    print(f"\nsolve_ivp (RK45, rtol 1e-9, per step, voltage held) vs numba RK4, first {m * dt:g} s:")
+    ref = runs["uncontrolled"][:m + 1]
+    for c in ("passive-on", "clipped-qft", "model-qft"):
+        p = SimulationParams(controller=c, dt=dt)
+        st = Stepper(p, ag[:m + 1])
+        out = np.empty((m + 1, N_CHANNELS))
+        out[0] = st.initial_row
+        t0 = time.monotonic()
+        st.run(out[1:])
+        t_nb = time.monotonic() - t0
+        t0 = time.monotonic()
+        o_ivp = _ivp_run(p, ag, m)
+        t_ivp = time.monotonic() - t0
+        i_nb, i_ivp = compute_indices(out, ref, p), compute_indices(o_ivp, ref, p)
+        diffs = {k: 100 * (i_nb[k] / i_ivp[k] - 1) for k in ("J1", "J2", "J3", "J4", "J5", "J6")}
+        print(f"  {c:<12} numba {t_nb * 1e3:7.1f} ms, solve_ivp {t_ivp:6.1f} s, ratio {t_ivp / t_nb:7.0f}x; "
+              "index differences % " + " ".join(f"{k}={v:+.3f}" for k, v in diffs.items()))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,171 @@
+"""Browser tests: the real backend + engine (+ rig emulator via `qftlab serve`) as processes, driven
+through Debian's Chromium with Playwright. Each session gets its own QFTLAB_HOME and free port."""
+
+from __future__ import annotations
+
+import os
+import re
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import httpx
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+SHOTS = ROOT / "artifacts" / "screenshots"
+ADMIN_PW = "browser-admin-pass-1"
+CHROMIUM = "/usr/bin/chromium"
+CHROME_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
+               "--disable-component-update", "--disable-sync", "--no-first-run"]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_for(cond, timeout: float, what: str, interval: float = 0.1):
+    end = time.monotonic() + timeout
+    last = None
+    while time.monotonic() < end:
+        try:
+            last = cond()
+            if last:
+                return last
+        except (httpx.HTTPError, OSError) as exc:
+            last = exc
+        time.sleep(interval)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what} (last: {last!r})")
+
+
+@dataclass
+class Lab:
+    base: str
+    procs: list = field(default_factory=list)
+    token: str = ""
+
+    @property
+    def api(self) -> str:
+        return self.base + "/api/v1"
+
+    def client(self) -> httpx.Client:
+        return httpx.Client(base_url=self.api, headers={"Authorization": f"Bearer {self.token}"}, timeout=30)
+
+    def queue(self, **spec) -> int:
+        body = {"record": "elcentro", "controller": "clipped-qft", "rig": "virtual", "mode": "fast", **spec}
+        with self.client() as c:
+            r = c.post("/experiments", json=body)
+            assert r.status_code == 201, r.text
+            return r.json()["run_ids"][0]
+
+    def run(self, run_id: int) -> dict:
+        with self.client() as c:
+            r = c.get(f"/runs/{run_id}")
+            assert r.status_code == 200, r.text
+            return r.json()
+
+    def wait_state(self, run_id: int, states, timeout: float = 120) -> dict:
+        states = {states} if isinstance(states, str) else set(states)
+        return wait_for(lambda: (r := self.run(run_id))["state"] in states and r, timeout,
+                        f"run {run_id} to reach {states}", interval=0.3)
+
+
+def _start(cmd, env, log):
+    return subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT,
+                            start_new_session=True)
+
+
+@pytest.fixture(scope="session")
+def lab(tmp_path_factory):
+    if not Path(CHROMIUM).exists():
+        pytest.fail(f"{CHROMIUM} is missing: install Debian's chromium (.ci/run does)")
+    home = tmp_path_factory.mktemp("qftlab-home")
+    port = free_port()
+    env = {**os.environ, "QFTLAB_HOME": str(home), "FIRST_ADMIN_PASSWORD": ADMIN_PW, "SCRYPT_N": "16",
+           "PYTHONUNBUFFERED": "1"}
+    lab = Lab(base=f"http://127.0.0.1:{port}")
+    log = open(home / "processes.log", "w")  # noqa: SIM115 - closed at teardown
+    qftlab = str(ROOT / ".venv" / "bin" / "qftlab")
+    serve = (ROOT / "backend" / "serve.py").exists()
+    try:
+        if serve:
+            lab.procs.append(_start([qftlab, "serve", "--host", "127.0.0.1", "--port", str(port)], env, log))
+        else:  # backend alone, then one engine with an admin-issued engine token
+            cmd = [sys.executable, "-m", "uvicorn", "--factory", "backend.main:create_app",
+                   "--host", "127.0.0.1", "--port", str(port), "--log-level", "warning"]
+            lab.procs.append(_start(cmd, env, log))
+        wait_for(lambda: httpx.get(lab.api + "/health", timeout=2).status_code == 200, 60, "backend health")
+        r = httpx.post(lab.api + "/auth/token", data={"username": "admin", "password": ADMIN_PW}, timeout=10)
+        assert r.status_code == 200, r.text
+        lab.token = r.json()["access_token"]
+        if not serve:
+            with lab.client() as c:
+                tok = c.post("/engines/tokens", json={"name": "browser-engine"}).json()["token"]
+            (home / "engine-token").write_text(tok)
+            cmd = [qftlab, "engine", "--backend", lab.base, "--token-file", str(home / "engine-token"),
+                   "--name", "browser-engine", "--work-dir", str(home / "engine")]
+            lab.procs.append(_start(cmd, env, log))
+
+        def engine_online():
+            with lab.client() as c:
+                r = c.get("/engines")
+                return r.status_code == 200 and any(e["state"] == "online" for e in r.json()["data"])
+
+        wait_for(engine_online, 60, "an online engine")
+        yield lab
+    finally:
+        for p in lab.procs:
+            if p.poll() is None:
+                p.terminate()
+        for p in lab.procs:
+            try:
+                p.wait(10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+        log.close()
+
+
+@pytest.fixture(scope="session")
+def browser():
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as pw:
+        b = pw.chromium.launch(executable_path=CHROMIUM, args=CHROME_ARGS)
+        yield b
+        b.close()
+
+
+# "Failed to load resource: ... status of 422" is how Chromium logs an HTTP error answer; a test
+# that provokes one on purpose lists the status in page.allowed_status.
+_RESOURCE = re.compile(r"Failed to load resource: the server responded with a status of (\d+)")
+
+
+@pytest.fixture
+def page(browser, lab):
+    ctx = browser.new_context(viewport={"width": 1440, "height": 900}, accept_downloads=True)
+    pg = ctx.new_page()
+    errors: list[str] = []
+    pg.allowed_status = set()
+    pg.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+    pg.on("pageerror", lambda e: errors.append(f"page error: {e}"))
+    yield pg
+    ctx.close()
+    bad = [e for e in errors if not ((m := _RESOURCE.search(e)) and int(m.group(1)) in pg.allowed_status)]
+    assert not bad, f"console errors: {bad}"
+
+
+def sign_in(page, lab, password=ADMIN_PW):
+    page.goto(lab.base + "/")
+    page.get_by_label("User name").fill("admin")
+    page.get_by_label("Password").fill(password)
+    page.get_by_role("button", name="Sign in").click()
+
+
+def shot(page, name: str):
+    SHOTS.mkdir(parents=True, exist_ok=True)
+    page.screenshot(path=str(SHOTS / f"{name}.png"), full_page=True)

@@ -1,0 +1,31 @@
+from __future__ import annotations
+
+import pytest
+
+from engine_helpers import FakeBackend, free_port, start_emulator, stop_process
+
+
+@pytest.fixture
+def emulator():
+    """A `qftlab rig-emulator` subprocess; yields (proc, port)."""
+    procs = []
+
+    def _start(watchdog_ms: float = 10.0, rt_priority: int | None = None):
+        port = free_port()
+        proc = start_emulator(port, watchdog_ms, rt_priority)
+        procs.append(proc)
+        return proc, port
+
+    yield _start
+    for p in procs:
+        stop_process(p)
+
+
+@pytest.fixture
+def fake_backend():
+    fb = FakeBackend()
+    yield fb
+    try:
+        fb.close()
+    except Exception:
+        pass

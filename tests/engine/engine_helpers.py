@@ -1,0 +1,185 @@
+"""Test helpers: free ports, the rig emulator and `qftlab engine` as real subprocesses, and a tiny
+stand-in for the backend's engine API (contract section 3) that can be taken down and up again."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from pathlib import Path
+from urllib.parse import parse_qs, urlparse
+
+import numpy as np
+
+from rt_engine.channels import N_CHANNELS
+
+ROOT = Path(__file__).resolve().parents[2]
+QFTLAB = [sys.executable, "-m", "qftlab"]
+
+
+def free_port(kind=socket.SOCK_DGRAM) -> int:
+    s = socket.socket(socket.AF_INET, kind)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def _env():
+    env = dict(os.environ)
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def wait_line(proc: subprocess.Popen, needle: str, timeout: float = 60.0) -> str:
+    """Read proc's stdout until a line containing ``needle``; fail on timeout/exit."""
+    t_end = time.monotonic() + timeout
+    lines = []
+    while time.monotonic() < t_end:
+        line = proc.stdout.readline()
+        if not line:
+            if proc.poll() is not None:
+                raise AssertionError(f"process exited {proc.returncode} before {needle!r}: {lines}")
+            continue
+        lines.append(line)
+        if needle in line:
+            return line
+    raise AssertionError(f"no {needle!r} within {timeout} s: {lines}")
+
+
+def start_emulator(port: int, watchdog_ms: float = 10.0, rt_priority: int | None = None) -> subprocess.Popen:
+    """`qftlab rig-emulator` as a subprocess, returned once it printed its ready line."""
+    extra = [] if rt_priority is None else ["--rt-priority", str(rt_priority)]
+    proc = subprocess.Popen(QFTLAB + ["rig-emulator", "--port", str(port), "--watchdog-ms", str(watchdog_ms)] + extra,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(), cwd=ROOT)
+    wait_line(proc, f"listening on 127.0.0.1:{port}")
+    return proc
+
+
+def start_engine(args: list[str], cwd: Path | None = None) -> subprocess.Popen:
+    """`qftlab engine ARGS` as a subprocess (stdout piped, text). For backend mode, follow with
+    ``wait_line(proc, "engine registered as")``. Used by the end-to-end tests with the real backend."""
+    return subprocess.Popen(QFTLAB + ["engine", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=_env(), cwd=cwd or ROOT)
+
+
+def stop_process(proc: subprocess.Popen, timeout: float = 10.0) -> int:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    return proc.returncode
+
+
+class FakeBackend:
+    """The engine API of contract section 3 in a thread: stores samples by ``start``
+    (idempotent), answers abort when ``abort_reason`` is set. ``down()``/``up()`` close and reopen
+    the listening socket on the same port (connection refused in between)."""
+
+    def __init__(self, token: str = "tok"):
+        self.token = token
+        self.port = free_port(socket.SOCK_STREAM)
+        self.jobs: list[dict] = []
+        self.chunks: dict[int, np.ndarray] = {}
+        self.calls: list[tuple[str, str]] = []
+        self.started: dict[int, dict] = {}
+        self.finished: dict[int, dict] = {}
+        self.heartbeats = 0
+        self.abort_reason: str | None = None
+        self.lock = threading.Lock()
+        self.server = None
+        self.up()
+
+    @property
+    def url(self) -> str:
+        return f"http://127.0.0.1:{self.port}"
+
+    def stored_until(self) -> int:
+        n = 0
+        while n in self.chunks:
+            n += len(self.chunks[n])
+        return n
+
+    def rows(self) -> np.ndarray:
+        n, parts = 0, []
+        while n in self.chunks:
+            parts.append(self.chunks[n])
+            n += len(self.chunks[n])
+        return np.concatenate(parts) if parts else np.zeros((0, N_CHANNELS))
+
+    def _handler(self):
+        fb = self
+
+        class H(BaseHTTPRequestHandler):
+            def log_message(self, *a):
+                pass
+
+            def _send(self, code, obj=None):
+                body = b"" if obj is None else json.dumps(obj).encode()
+                self.send_response(code)
+                self.send_header("Content-Type", "application/json")
+                self.send_header("Content-Length", str(len(body)))
+                self.end_headers()
+                self.wfile.write(body)
+
+            def do_POST(self):
+                u = urlparse(self.path)
+                body = self.rfile.read(int(self.headers.get("Content-Length", 0)))
+                if self.headers.get("Authorization") != f"Bearer {fb.token}":
+                    return self._send(401, {"detail": "bad engine token"})
+                p = u.path.removeprefix("/api/v1/engine")
+                with fb.lock:
+                    fb.calls.append(("POST", p))
+                    if p == "/register":
+                        return self._send(200, {"engine_id": 7})
+                    if p == "/claim":
+                        if fb.jobs:
+                            return self._send(200, fb.jobs.pop(0))
+                        return self._send(204)
+                    if p == "/heartbeat":
+                        fb.heartbeats += 1
+                        return self._send(200, {"abort": fb.abort_reason is not None, "reason": fb.abort_reason})
+                    parts = p.strip("/").split("/")
+                    run_id, what = int(parts[1]), parts[2]
+                    if what == "start":
+                        fb.started[run_id] = json.loads(body)
+                        return self._send(200, {})
+                    if what == "samples":
+                        start = int(parse_qs(u.query)["start"][0])
+                        a = np.frombuffer(body, dtype="<f8").reshape(-1, N_CHANNELS)
+                        fb.chunks[start] = a.copy()
+                        return self._send(200, {"abort": fb.abort_reason is not None, "reason": fb.abort_reason,
+                                                "stored_until": fb.stored_until()})
+                    if what == "finish":
+                        if run_id in fb.finished:
+                            return self._send(409, {"detail": "already final"})
+                        fb.finished[run_id] = json.loads(body)
+                        return self._send(200, {})
+                return self._send(404, {"detail": "not found"})
+
+        return H
+
+    def up(self):
+        ThreadingHTTPServer.allow_reuse_address = True
+        self.server = ThreadingHTTPServer(("127.0.0.1", self.port), self._handler())
+        self.server.daemon_threads = True
+        self.thread = threading.Thread(target=self.server.serve_forever, kwargs={"poll_interval": 0.05},
+                                       daemon=True)
+        self.thread.start()
+
+    def down(self):
+        self.server.shutdown()
+        self.server.server_close()
+        self.thread.join()
+
+    def close(self):
+        self.down()

@@ -1,0 +1,123 @@
+"""The engine against a stand-in backend (a tiny HTTP server in the test): a backend down for
+seconds mid-run loses no sample (ring -> spill file -> upload later), an abort answer trips the
+run, and `qftlab engine --backend` registers, claims, runs, streams, finishes and stops on SIGTERM."""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+
+import numpy as np
+import pytest
+from engine_helpers import start_engine, stop_process, wait_line
+
+from rt_engine.engine import predict, prepare_run
+from rt_engine.engine_cli import execute_job
+from rt_engine.engine_client import BackendClient, BackendError, BackendUnavailable
+from rt_engine.model.ground_motion import load_record
+from rt_engine.rigs.virtual import VirtualRig
+
+
+def _job(run_id, duration, mode="realtime"):
+    rec = load_record("elcentro")
+    return {"run_id": run_id, "spec": {"record": "elcentro", "scale": 0.4, "duration": duration, "mode": mode,
+                                       "rig": "virtual"},
+            "record": {"name": rec.name, "dt": rec.dt, "accel_g": rec.accel_g.tolist()}}
+
+
+def _expected(job):
+    rig = VirtualRig()
+    prep = prepare_run(job["spec"], rig)
+    return predict(prep.params, prep.ag)
+
+
+def test_backend_down_for_seconds_mid_run_loses_no_sample(fake_backend, tmp_path):
+    fb = fake_backend
+    job = _job(1, 4.0)
+    client = BackendClient(fb.url, "tok", timeout_s=1.0)
+    outage = {}
+
+    def outage_thread():
+        t_end = time.monotonic() + 60
+        while fb.stored_until() < 1000 and time.monotonic() < t_end:   # the run is streaming
+            time.sleep(0.01)
+        fb.down()
+        outage["down"] = time.monotonic()
+        time.sleep(2.5)
+        fb.up()
+        outage["up"] = time.monotonic()
+
+    th = threading.Thread(target=outage_thread)
+    th.start()
+    payload = execute_job(client, 7, job, {"virtual": VirtualRig()}, tmp_path)
+    th.join()
+    assert "down" in outage and "up" in outage
+    assert payload["state"] == "completed", payload["reason"]
+    assert payload["telemetry"]["upload_errors"] >= 1          # the outage was real
+    rows = fb.rows()
+    assert len(rows) == payload["n_samples"] == 8001
+    np.testing.assert_array_equal(rows, _expected(job))        # every sample, bit for bit
+    assert fb.finished[1]["n_samples"] == 8001 and fb.started[1]["n_steps"] == 8000
+    assert not (tmp_path / "run-1" / "samples.f64").exists()   # spill removed once all is stored
+
+
+def test_abort_answer_trips_the_run_and_keeps_every_sample(fake_backend, tmp_path):
+    fb = fake_backend
+    job = _job(2, 6.0)
+    client = BackendClient(fb.url, "tok")
+
+    def abort_later():
+        t_end = time.monotonic() + 60
+        while fb.stored_until() < 2000 and time.monotonic() < t_end:
+            time.sleep(0.01)
+        fb.abort_reason = "e-stop by user"
+
+    threading.Thread(target=abort_later).start()
+    payload = execute_job(client, 7, job, {"virtual": VirtualRig()}, tmp_path)
+    assert payload["state"] == "aborted" and "e-stop by user" in payload["reason"]
+    k = payload["trip_step"]
+    assert 2000 < k < 12000 and payload["n_samples"] == k + 1
+    np.testing.assert_array_equal(fb.rows(), _expected(job)[: k + 1])
+
+
+def test_client_errors_are_named(fake_backend):
+    bad = BackendClient(fake_backend.url, "wrong")
+    with pytest.raises(BackendError, match="401"):
+        bad.register("x", [])
+    fake_backend.down()
+    gone = BackendClient(fake_backend.url, "tok", retries=2, backoff_s=0.01)
+    with pytest.raises(BackendUnavailable, match="register"):
+        gone.register("x", [])
+    fake_backend.up()
+    with pytest.raises(ValueError, match="--backend"):
+        BackendClient("ftp://x", "tok")
+
+
+def test_engine_process_serves_the_backend_and_stops_on_sigterm(fake_backend, tmp_path):
+    fb = fake_backend
+    fb.jobs.append(_job(3, 1.5))
+    token = tmp_path / "token"
+    token.write_text("tok\n")
+    proc = start_engine(["--backend", fb.url, "--token-file", str(token), "--rig", "virtual",
+                         "--work-dir", str(tmp_path / "work"), "--poll-s", "0.1"])
+    try:
+        assert "engine registered as 7" in wait_line(proc, "engine registered as")
+        line = wait_line(proc, "run 3", timeout=60)
+        assert "completed" in line
+        assert fb.finished[3]["state"] == "completed" and fb.finished[3]["n_samples"] == 3001
+        np.testing.assert_array_equal(fb.rows(), _expected(_job(3, 1.5)))
+        assert fb.started[3]["channels"][0] == "t"
+        assert json.dumps(fb.finished[3]["telemetry"])   # JSON all the way
+    finally:
+        rc = stop_process(proc)
+    assert rc == 0
+
+
+def test_engine_backend_mode_bad_arguments_exit_2(tmp_path):
+    for args, word in ([["--backend", "http://127.0.0.1:9"], "--token-file"],
+                       [["--backend", "http://127.0.0.1:9", "--token-file", str(tmp_path / "none")], "--token-file"],
+                       [["--backend", "http://127.0.0.1:9", "--token-file", __file__, "--rig", "warp"], "warp"]):
+        proc = start_engine(args)
+        out, err = proc.communicate(timeout=60)
+        assert proc.returncode == 2 and len(err.strip().splitlines()) == 1 and word in err, err

@@ -1,0 +1,67 @@
+"""`qftlab engine --run spec.json`: one experiment locally, results on disk, bad input exit 2."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from engine_helpers import ROOT
+
+from rt_engine.engine import predict, prepare_run
+from rt_engine.rigs.virtual import VirtualRig
+
+
+def _engine(*args, timeout=120):
+    return subprocess.run([sys.executable, "-m", "qftlab", "engine", *args], cwd=ROOT, capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def test_local_run_writes_results(tmp_path):
+    spec = {"record": "elcentro", "duration": 1.0, "mode": "realtime", "controller": "model-qft"}
+    (tmp_path / "spec.json").write_text(json.dumps(spec))
+    out = tmp_path / "out"
+    r = _engine("--run", str(tmp_path / "spec.json"), "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout.strip().splitlines()[-1])
+    assert summary["state"] == "completed" and summary["n_samples"] == 2001
+    prep = prepare_run(spec, VirtualRig())
+    np.testing.assert_array_equal(np.load(out / "signals.npy"), predict(prep.params, prep.ag))
+    assert (out / "signals.csv").read_text().startswith("t [s],ag [m/s^2]")
+    tel = json.loads((out / "telemetry.json").read_text())
+    assert tel["paced"] is True and tel["lateness"]["n"] == 2000 and tel["mode"] == "realtime"
+    assert json.loads((out / "indices.json").read_text())["J3"] == pytest.approx(summary["indices"]["J3"])
+    res = json.loads((out / "result.json").read_text())
+    assert res["final_state"]["t"] == pytest.approx(1.0) and res["reason"] is None
+
+
+def test_local_run_that_trips_exits_1_with_the_reason(tmp_path):
+    (tmp_path / "s.json").write_text(json.dumps({"record": "elcentro", "duration": 3.0,
+                                                 "limits": {"stroke_m": 0.0005}}))
+    r = _engine("--run", str(tmp_path / "s.json"), "--out", str(tmp_path / "o"), "--no-csv")
+    assert r.returncode == 1
+    summary = json.loads(r.stdout.strip().splitlines()[-1])
+    assert summary["state"] == "aborted" and "stroke" in summary["reason"]
+    assert not (tmp_path / "o" / "signals.csv").exists()
+
+
+@pytest.mark.parametrize("spec,word", [
+    ("{not json", "not valid JSON"), ('{"mode": "warp"}', "mode"), ('{"scale": -1}', "scale"),
+    ('{"dt": 0.002}', "dt"), ('{"limits": {"force_n": 1e6}}', "limits.force_n"),
+    ('{"rig": "net9"}', "rig"), ('{"record": "nowhere"}', "nowhere"), ('{"bogus": 1}', "bogus"),
+    ('{"duration": -2}', "duration"), ('{"controller": "pid"}', "controller"),
+])
+def test_bad_spec_exits_2_with_one_line(tmp_path, spec, word):
+    (tmp_path / "s.json").write_text(spec)
+    r = _engine("--run", str(tmp_path / "s.json"), "--out", str(tmp_path / "o"))
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    assert len(r.stderr.strip().splitlines()) == 1 and word in r.stderr, r.stderr
+
+
+def test_envelope_refusal_on_a_hardware_rig_exits_2(tmp_path):
+    (tmp_path / "s.json").write_text(json.dumps({"record": "elcentro", "duration": 3.0, "rig": "net1",
+                                                 "limits": {"force_n": 300}}))
+    r = _engine("--run", str(tmp_path / "s.json"), "--rig", "net1=network:127.0.0.1:9")
+    assert r.returncode == 2 and "envelope" in r.stderr and "force" in r.stderr, r.stderr

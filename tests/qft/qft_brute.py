@@ -1,0 +1,42 @@
+"""Brute-force helpers for the QFT tests."""
+
+import numpy as np
+
+from rt_engine.qft.specs import closed_loop
+
+
+def brute_allowed(specs, omega, P, P0, psi_deg, ell):
+    """Brute force: which |L0| values on a grid satisfy every spec for every template point."""
+    G = ell * np.exp(1j * np.radians(psi_deg)) / P0
+    ok = np.ones(ell.size, bool)
+    for s in specs:
+        w = s.weight(np.array([omega]))[0]
+        v = closed_loop(s.type, P[None, :], G[:, None])
+        if s.type == "tracking":
+            wl = s.lower(np.array([omega]))[0]
+            ok &= v.max(axis=1) / v.min(axis=1) <= (w / wl) * (1 + 1e-9)
+        else:
+            ok &= np.all(v <= w * (1 + 1e-9), axis=1)
+    return ok
+
+
+def predicted(a_lo, a_hi, ell):
+    pred = np.zeros(ell.size, bool)
+    for lo, hi in zip(a_lo, a_hi, strict=True):
+        if not np.isnan(lo):
+            pred |= (ell >= lo * (1 - 1e-9)) & (ell <= hi * (1 + 1e-9))
+    return pred
+
+
+def assert_bounds_match(specs, omega, P, P0, psi_deg, a_lo, a_hi, ell):
+    """Every grid magnitude agrees, except within a relative 1e-6 of an interval edge."""
+    ok = brute_allowed(specs, omega, P, P0, psi_deg, ell)
+    pred = predicted(a_lo, a_hi, ell)
+    bad = ok != pred
+    if bad.any():
+        edges = np.concatenate([a_lo[np.isfinite(a_lo)], a_hi[np.isfinite(a_hi)]])
+        near = np.array([np.any(np.abs(ell[i] / edges - 1) < 1e-6) if edges.size else False
+                         for i in np.flatnonzero(bad)])
+        assert near.all(), (psi_deg, ell[np.flatnonzero(bad)[~near]][:5], a_lo, a_hi)
+
+
