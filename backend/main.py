@@ -16,6 +16,7 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
+from sqlalchemy.exc import DataError
 from starlette.concurrency import run_in_threadpool
 
 from backend.api.main import api_router
@@ -76,7 +77,7 @@ def create_app(settings: Settings | None = None, engine=None, announce=None) -> 
     engine = prepare_database(settings, engine, announce)
     hub = LiveHub(settings.LIVE_RATE_HZ, settings.LIVE_WINDOW_S)
     sm = make_sessionmaker(engine)
-    watchdog = Watchdog(sm, hub, settings.ENGINE_HEARTBEAT_TIMEOUT)
+    watchdog = Watchdog(sm, hub, settings.ENGINE_HEARTBEAT_TIMEOUT, settings.ENGINE_START_TIMEOUT)
 
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI):
@@ -113,6 +114,12 @@ def create_app(settings: Settings | None = None, engine=None, announce=None) -> 
             errors = [{"loc": list(exc.loc), "msg": exc.msg, "type": "value_error"}]
             return JSONResponse({"detail": _readable(errors), "errors": errors}, status_code=422)
         return JSONResponse({"detail": str(exc)}, status_code=exc.status)
+
+    @app.exception_handler(DataError)
+    @app.exception_handler(OverflowError)
+    async def _out_of_range(request: Request, exc: Exception):
+        # a safety net: every field is bounded by its schema, the database must not see worse
+        return JSONResponse({"detail": "a value is out of the database's range"}, status_code=422)
 
     app.include_router(api_router, prefix="/api/v1")
 

@@ -24,6 +24,7 @@ import gc
 import json
 import math
 import os
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -129,14 +130,15 @@ def prepare_run(spec: dict, rig: Rig, record=None, envelope: bool = True) -> Pre
         record = load_record(name, scale)
     elif record.scale != scale:
         record = record.with_scale(scale)
-    kw = {k: spec[k] for k in ("dt", "controller", "controller_tf", "law", "realism") if spec.get(k) is not None}
+    kw = {k: spec[k] for k in ("dt", "controller", "controller_tf", "law", "realism")
+          if spec.get(k) is not None}
     params = SimulationParams(scale=scale, **kw)
     limits = rig.limits.tightened(spec.get("limits") or {})
     duration = spec.get("duration")
     if duration is not None:
         if isinstance(duration, bool) or not isinstance(duration, int | float) or not duration > 0:
             raise SpecError(f"duration: must be a number > 0 or null, got {duration!r}")
-    dur = min(float(duration), record.duration) if duration is not None else record.duration
+    dur = float(duration) if duration is not None else record.duration   # ground at rest after the record
     if dur > MAX_DURATION_S:
         raise SpecError(f"duration: {dur:g} s is longer than the engine's maximum {MAX_DURATION_S:g} s")
     ag = record.resample(params.dt, dur)
@@ -158,8 +160,8 @@ def prepare_run(spec: dict, rig: Rig, record=None, envelope: bool = True) -> Pre
     snapshot = params.snapshot()
     snapshot["limits"] = limits.to_dict()
     snapshot["rig"] = rig.describe()
-    snapshot["record"] = {"name": record.name, "dt": record.dt, "scale": record.scale, "source": record.source,
-                          "duration": dur}
+    snapshot["record"] = {"name": record.name, "dt": record.dt, "scale": record.scale,
+                          "source": record.source, "duration": dur}
     from qftlab import __version__
 
     snapshot["software"] = {"qftlab": __version__}
@@ -179,13 +181,16 @@ class RunState(enum.Enum):
 class RtOptions:
     """What the loop thread sets for itself. ``cpu``: pin the loop thread to this CPU;
     ``fifo_priority``: SCHED_FIFO priority (if permitted); ``gc_freeze``: gc.freeze + disable for
-    the run; ``spin_us``: busy-wait the last part of each step; ``timerslack_ns``: prctl timer slack."""
+    the run; ``spin_us``: busy-wait the last part of each step; ``timerslack_ns``: prctl timer slack;
+    ``switch_s``: the interpreter's GIL switch interval during a paced run (other threads give the
+    GIL back to the loop within about this time)."""
 
     cpu: int | None = None
     fifo_priority: int | None = None
     gc_freeze: bool = True
     spin_us: float = 200.0
     timerslack_ns: int | None = 1
+    switch_s: float = 2e-4
 
 
 def apply_rt(opts: RtOptions) -> dict:
@@ -194,8 +199,8 @@ def apply_rt(opts: RtOptions) -> dict:
     if opts.timerslack_ns is not None:
         try:
             libc = ctypes.CDLL(None, use_errno=True)
-            got["timerslack_ns"] = opts.timerslack_ns if libc.prctl(29, int(opts.timerslack_ns), 0, 0, 0) == 0 \
-                else None   # PR_SET_TIMERSLACK
+            ok = libc.prctl(29, int(opts.timerslack_ns), 0, 0, 0) == 0   # PR_SET_TIMERSLACK
+            got["timerslack_ns"] = opts.timerslack_ns if ok else None
         except (OSError, AttributeError):
             got["timerslack_ns"] = None
     if opts.cpu is not None:
@@ -438,18 +443,23 @@ class RunExecutor:
             self.uploader.start(self.prep.snapshot, self.n_steps, list(CHANNEL_NAMES))
         fd = os.open(self.spill_path, os.O_CREAT | os.O_TRUNC | os.O_WRONLY, 0o644)
         rfd = os.open(self.spill_path, os.O_RDONLY)
+        switch = sys.getswitchinterval()
+        if self.prep.mode == "realtime":   # the loop gets the GIL back within ~switch_s of asking
+            sys.setswitchinterval(self.rt.switch_s)
         try:
             self.state = RunState.RUNNING
             loop = threading.Thread(target=self._loop, name="rt-loop", daemon=True)
             writer = threading.Thread(target=self._writer, args=(fd,), name="rt-writer", daemon=True)
             threads = [loop, writer]
             if self.uploader is not None:
-                threads.append(threading.Thread(target=self._sender, args=(rfd,), name="rt-sender", daemon=True))
+                threads.append(threading.Thread(target=self._sender, args=(rfd,), name="rt-sender",
+                                                daemon=True))
             for t in threads:
                 t.start()
             for t in threads:
                 t.join()
         finally:
+            sys.setswitchinterval(switch)
             os.close(fd)
         try:
             if self.error is not None:
@@ -490,7 +500,8 @@ class RunExecutor:
         if self.write_csv:
             np.savetxt(d / "signals.csv", res.signals, delimiter=",", header=csv_header(), comments="",
                        fmt="%.10g")
-        final_row = dict(zip(CHANNEL_NAMES, map(float, res.signals[-1]), strict=True)) if res.n_samples else None
+        final_row = (dict(zip(CHANNEL_NAMES, map(float, res.signals[-1]), strict=True))
+                     if res.n_samples else None)
         doc = {"state": res.state.value, "reason": res.reason, "trip": None if res.trip is None else
                res.trip.to_dict(), "n_samples": res.n_samples, "n_steps": self.n_steps,
                "final_state": final_row, "spec": self.prep.spec, "limits": self.prep.limits.to_dict()}

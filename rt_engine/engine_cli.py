@@ -24,12 +24,14 @@ def add_parser(subparsers) -> None:
     g = p.add_mutually_exclusive_group(required=True)
     g.add_argument("--run", metavar="SPEC.json", help="run one experiment spec locally and write its results")
     g.add_argument("--backend", metavar="URL", help="serve this backend (engine API, contract section 3)")
-    p.add_argument("--out", metavar="DIR", help="results directory for --run (default ./var/engine/run-<time>)")
+    p.add_argument("--out", metavar="DIR",
+                   help="results directory for --run (default ./var/engine/run-<time>)")
     p.add_argument("--token-file", metavar="F", help="file holding the engine token (with --backend)")
     p.add_argument("--rig", default="virtual",
                    help="rigs to drive: KIND | NAME=KIND[:ARG], comma separated (default: virtual)")
     p.add_argument("--name", default=None, help="engine name advertised to the backend (default: host name)")
-    p.add_argument("--work-dir", default="var/engine", help="run directories and spill files (with --backend)")
+    p.add_argument("--work-dir", default="var/engine",
+                   help="run directories and spill files (with --backend)")
     p.add_argument("--poll-s", type=float, default=0.5, help="claim poll interval when idle (default 0.5)")
     p.add_argument("--rt", action="store_true",
                    help="realtime runs: pin the loop thread to the last CPU and try SCHED_FIFO 80")

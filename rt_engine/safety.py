@@ -151,7 +151,8 @@ class SafetyMonitor:
             return Trip("nonfinite", f"non-finite value in {names}", step)
         xp = row[_IX["xp"]]
         if abs(xp) > self._stroke:
-            return Trip("stroke", f"piston stroke {xp * 1e3:.2f} mm beyond +-{self._stroke * 1e3:.2f} mm", step)
+            return Trip("stroke", f"piston stroke {xp * 1e3:.2f} mm beyond +-{self._stroke * 1e3:.2f} mm",
+                        step)
         f = row[_IX["f_d"]]
         if abs(f) > self._force:
             return Trip("force", f"damper force {f:.0f} N beyond +-{self._force:.0f} N", step)

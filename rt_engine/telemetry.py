@@ -80,8 +80,8 @@ class StepTelemetry:
             w = int(np.argmax(late))
             out["lateness"] = summarise(late)
             out["missed_deadlines"] = int(np.count_nonzero(late > self.ts_ns))
-            out["worst_step"] = {"step": w + 1, "t": round((w + 1) * dt, 9), "lateness_us": float(late[w]) / 1e3,
-                                 "compute_us": float(comp[w]) / 1e3}
+            out["worst_step"] = {"step": w + 1, "t": round((w + 1) * dt, 9),
+                                 "lateness_us": float(late[w]) / 1e3, "compute_us": float(comp[w]) / 1e3}
         else:
             w = int(np.argmax(comp)) if n else 0
             out["lateness"] = None

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 from typing import Annotated
 
-from fastapi import Depends, HTTPException, Request, status
+from fastapi import Depends, HTTPException, Path, Request, status
 from fastapi.security import OAuth2PasswordBearer
 from sqlalchemy.orm import Session
 
@@ -14,6 +14,8 @@ from backend.crud.users import Principal, resolve_token
 from backend.live import LiveHub
 from backend.models import Role
 
+MAX_ID = 2**31 - 1   # ids are 32-bit INTEGER columns
+IdPath = Annotated[int, Path(ge=1, le=MAX_ID)]
 oauth2 = OAuth2PasswordBearer(tokenUrl="/api/v1/auth/token", auto_error=False)
 ROLE_SCOPE = {"viewer": "read", "operator": "operate", "admin": "admin"}
 

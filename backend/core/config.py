@@ -26,6 +26,7 @@ class Settings(BaseSettings):
     FIRST_ADMIN_PASSWORD: str | None = None          # None: a random one is generated and printed once
     ACCESS_TOKEN_EXPIRE_MINUTES: int = Field(default=12 * 60, gt=0)
     ENGINE_HEARTBEAT_TIMEOUT: float = Field(default=5.0, gt=0)
+    ENGINE_START_TIMEOUT: float = Field(default=30.0, gt=0)  # claimed, preparing, not started yet
     WATCHDOG_INTERVAL: float = Field(default=0.5, gt=0)
     LIVE_RATE_HZ: float = Field(default=200.0, gt=0)  # display rows per second on the WebSocket
     LIVE_WINDOW_S: float = Field(default=10.0, gt=0)  # the recent window a late joiner gets first

@@ -131,7 +131,8 @@ def start(session: Session, run: Run, snapshot: dict, n_steps: int, channels: li
 def _insert_ignore(session: Session, values: dict) -> bool:
     dialect = session.get_bind().dialect.name
     mod = postgresql if dialect == "postgresql" else sqlite
-    stmt = mod.insert(RunSignalChunk).values(**values).on_conflict_do_nothing().returning(RunSignalChunk.start)
+    stmt = mod.insert(RunSignalChunk).values(**values).on_conflict_do_nothing()
+    stmt = stmt.returning(RunSignalChunk.start)
     return session.execute(stmt).first() is not None   # (rowcount is -1 here with psycopg 3)
 
 
@@ -198,13 +199,12 @@ def finish(session: Session, run: Run, body, actor: str) -> Run:
     return run
 
 
-def mark_lost(session: Session, run_ids: list[int], timeout: float) -> list[int]:
-    """Fail the given running runs whose DB heartbeat is older than ``timeout`` s; never re-queue."""
-    if not run_ids:
-        return []
-    cutoff = utcnow() - timedelta(seconds=timeout)
+def mark_lost(session: Session, stale: dict[int, float]) -> list[int]:
+    """Fail the given running runs (id -> timeout s) whose stored heartbeat is older than their
+    timeout; never re-queue (a hardware run must be looked at by a person)."""
     failed = []
-    for rid in run_ids:
+    for rid, timeout in stale.items():
+        cutoff = utcnow() - timedelta(seconds=timeout)
         res = session.execute(update(Run).where(Run.id == rid, Run.state == RunState.running.value,
                                                 Run.last_heartbeat < cutoff)
                               .values(state=RunState.failed.value, reason=LOST_REASON, finished_at=utcnow()))
@@ -215,9 +215,10 @@ def mark_lost(session: Session, run_ids: list[int], timeout: float) -> list[int]
     return failed
 
 
-def running_heartbeats(session: Session) -> dict[int, object]:
-    q = select(Run.id, Run.last_heartbeat).where(Run.state == RunState.running.value)
-    return dict(session.execute(q).all())
+def running_runs(session: Session) -> dict[int, bool]:
+    """Running run id -> whether the engine has reported ``start`` yet."""
+    q = select(Run.id, Run.started_at).where(Run.state == RunState.running.value)
+    return {rid: started is not None for rid, started in session.execute(q).all()}
 
 
 def engine_state(eng: Engine, timeout: float) -> str:

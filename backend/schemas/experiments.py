@@ -19,7 +19,7 @@ MAX_DURATION_S = 600.0   # the engine's limit (rt_engine.engine.MAX_DURATION_S)
 
 
 class UploadRef(Strict):
-    upload_id: int = Field(ge=1)
+    upload_id: int = Field(ge=1, le=2**31 - 1)
 
 
 class ControllerTF(Strict):
@@ -55,7 +55,7 @@ class ExperimentSpec(Strict):
     scale: float = Field(default=0.4, gt=0, le=100, allow_inf_nan=False)
     controller: ControllerName = "clipped-qft"
     controller_tf: ControllerTF | None = None
-    design_id: int | None = Field(default=None, ge=1)
+    design_id: int | None = Field(default=None, ge=1, le=2**31 - 1)
     law: Law = Field(default_factory=Law)
     rig: str = Field(default="virtual", min_length=1, max_length=100)
     mode: Literal["fast", "realtime"] = "fast"

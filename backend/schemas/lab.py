@@ -98,15 +98,18 @@ class EngineRegistered(BaseModel):
     engine_id: int
 
 
+MAX_INT = 2**31 - 1
+
+
 class EngineClaim(BaseModel):
-    engine_id: int
+    engine_id: int = Field(ge=1, le=MAX_INT)
 
 
 class EngineHeartbeat(BaseModel):
-    engine_id: int
-    run_id: int | None = None
+    engine_id: int = Field(ge=1, le=MAX_INT)
+    run_id: int | None = Field(default=None, ge=1, le=MAX_INT)
     progress: float = Field(default=0.0, ge=0, le=1.0, allow_inf_nan=False)
-    step: int = Field(default=0, ge=0)
+    step: int = Field(default=0, ge=0, le=MAX_INT)
 
 
 class AbortAnswer(BaseModel):
@@ -120,15 +123,15 @@ class SamplesAnswer(AbortAnswer):
 
 class EngineStart(BaseModel):
     snapshot: dict[str, Any]
-    n_steps: int = Field(ge=0)
+    n_steps: int = Field(ge=0, le=MAX_INT)
     channels: list[str]
 
 
 class EngineFinish(BaseModel):
     state: Literal["completed", "aborted", "failed"]
     reason: str | None = Field(default=None, max_length=500)
-    trip_step: int | None = Field(default=None, ge=0)
-    n_samples: int = Field(ge=0)
+    trip_step: int | None = Field(default=None, ge=0, le=MAX_INT)
+    n_samples: int = Field(ge=0, le=MAX_INT)
     indices: dict[str, Any] = Field(default_factory=dict)
     telemetry: dict[str, Any] = Field(default_factory=dict)
 

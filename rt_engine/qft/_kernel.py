@@ -164,3 +164,242 @@ def bounds_kernel(cpsi, spsi, A, C, bx, by, group, n_groups, kmax):
         g_hi[0] = g_hi[1]
         counts[0] = counts[1]
     return g_lo, g_hi, counts
+
+
+# ------------------------------------------------------------------------------------------------
+# Fast exact kernel: phase windows + block merge (no per-phase sort in the usual cases)
+# ------------------------------------------------------------------------------------------------
+@numba.njit(cache=True)
+def _union(lo, hi, n, out_lo, out_hi):
+    """Sorted disjoint components of the union of n bounded open intervals (touching ones merged).
+
+    Exact. Grows one block from the widest interval by repeated passes that absorb every
+    interval meeting the block (one pass in the common all-overlapping case); whatever is left
+    after a few passes is merged with the block by argsort. ``lo``/``hi`` are scratch (reordered).
+    """
+    if n == 0:
+        return 0
+    best = 0
+    wmax = -1.0
+    for i in range(n):
+        w = hi[i] - lo[i]
+        if w > wmax:
+            wmax = w
+            best = i
+    a = lo[best]
+    b = hi[best]
+    m = n - 1
+    lo[best] = lo[m]
+    hi[best] = hi[m]
+    for _ in range(4):
+        changed = False
+        i = 0
+        while i < m:
+            if lo[i] <= b and hi[i] >= a:
+                if lo[i] < a:
+                    a = lo[i]
+                if hi[i] > b:
+                    b = hi[i]
+                m -= 1
+                lo[i] = lo[m]
+                hi[i] = hi[m]
+                changed = True
+            else:
+                i += 1
+        if not changed or m == 0:
+            break
+    if m == 0:
+        out_lo[0] = a
+        out_hi[0] = b
+        return 1
+    lo[m] = a
+    hi[m] = b
+    m += 1
+    order = np.argsort(lo[:m])
+    c = 0
+    cl = lo[order[0]]
+    ch = hi[order[0]]
+    for t in range(1, m):
+        j = order[t]
+        if lo[j] <= ch:
+            if hi[j] > ch:
+                ch = hi[j]
+        else:
+            out_lo[c] = cl
+            out_hi[c] = ch
+            c += 1
+            cl = lo[j]
+            ch = hi[j]
+    out_lo[c] = cl
+    out_hi[c] = ch
+    return c + 1
+
+
+@numba.njit(cache=True, inline="always")
+def _emit_gaps(c_lo, c_hi, nc, low, up, g_lo, g_hi, kmax):
+    """Allowed closed intervals: (0, ∞) minus (0, low) ∪ (up, ∞) ∪ the sorted components."""
+    k = 0
+    prev = low
+    for i in range(nc):
+        if c_hi[i] <= prev:
+            continue
+        if c_lo[i] > prev:
+            nxt = min(c_lo[i], up)
+            if nxt > prev:
+                if k < kmax:
+                    g_lo[k] = prev
+                    g_hi[k] = nxt
+                k += 1
+        prev = c_hi[i]
+        if prev >= up:
+            break
+    if up > prev:
+        if k < kmax:
+            g_lo[k] = prev
+            g_hi[k] = up
+        k += 1
+    return k
+
+
+@numba.njit(cache=True)
+def bounds_kernel_fast(psi, A, C, bx, by, group, n_groups, win_beta3, win_idx3, win_alpha, alpha_max,
+                       disc_geom, always_idx, order, kmax):
+    """Allowed ℓ-intervals per phase for each group and combined (same result as :func:`bounds_kernel`).
+
+    Constraints with A > 0 and C > 0 forbid an open disc of the λ = ℓe^{jψ} plane not containing
+    the origin; a ray meets it only for |ψ − β| < α (β = arg of the disc centre, sin α = R/|centre|),
+    so per phase only those inside the window are solved (found by binary search on β, sorted and
+    tripled over ±2π). Every other constraint (``always_idx``) is solved at every phase; it only
+    ever forbids (0, x), (x, ∞) or everything, which is a running max/min. Bounded intervals are
+    merged per group by :func:`_union`, then the group components are merged for the combined bound.
+
+    Parameters
+    ----------
+    psi : ndarray, shape (Q,)
+        Nominal loop phases (rad), reduced to [0, 2π).
+    A, C, bx, by : ndarray, shape (M,)
+        Constraint coefficients (B(ψ) = bx cos ψ − by sin ψ).
+    group : ndarray of int, shape (M,)
+    n_groups : int
+    win_beta3, win_idx3 : ndarray, shape (3W,)
+        Window centres β (sorted, and shifted by −2π and +2π) and the constraint index of each.
+    win_alpha : ndarray, shape (M,)
+        Window half-widths (incl. a safety margin), by constraint index.
+    alpha_max : float
+    disc_geom : ndarray, shape (M, 5)
+        Per windowed constraint: |centre|, cos β, sin β, R², C/A. The ray meets the disc at
+        ℓ = |c| cos(ψ−β) ± √(R² − |c|² sin²(ψ−β)); the smaller root is (C/A)/larger (stable).
+    always_idx : ndarray of int
+        Constraints solved at every phase.
+    order : ndarray of int, shape (Q,)
+        Phase processing order (interleaved for load balance across threads).
+    kmax : int
+
+    Returns
+    -------
+    g_lo, g_hi : ndarray, shape (n_groups + 1, Q, kmax)
+    counts : ndarray, shape (n_groups + 1, Q)
+    """
+    Q = psi.size
+    M = A.size
+    g_lo = np.full((n_groups + 1, Q, kmax), np.nan)
+    g_hi = np.full((n_groups + 1, Q, kmax), np.nan)
+    counts = np.zeros((n_groups + 1, Q), dtype=np.int64)
+    gcount = np.zeros(n_groups + 1, dtype=np.int64)
+    for j in range(M):
+        gcount[group[j] + 1] += 2
+    off = np.cumsum(gcount)
+    blo = np.empty(2 * M + 1)
+    bhi = np.empty(2 * M + 1)
+    c_lo = np.empty(2 * M + 1)
+    c_hi = np.empty(2 * M + 1)
+    nb = np.zeros(n_groups, dtype=np.int64)
+    low = np.zeros(n_groups)
+    up = np.full(n_groups, _INF)
+    tmp_lo = np.empty(2)
+    tmp_hi = np.empty(2)
+    for ii in range(Q):
+        q = order[ii]
+        p = psi[q]
+        cq = np.cos(p)
+        sq = np.sin(p)
+        nb[:] = 0
+        low[:] = 0.0
+        up[:] = _INF
+        j0 = np.searchsorted(win_beta3, p - alpha_max)
+        j1 = np.searchsorted(win_beta3, p + alpha_max, side="right")
+        n_always = always_idx.size
+        for t in range(j1 - j0 + n_always):
+            if t < j1 - j0:
+                j = win_idx3[j0 + t]
+                if abs(win_beta3[j0 + t] - p) > win_alpha[j]:
+                    continue
+                cm = disc_geom[j, 0]
+                cosd = cq * disc_geom[j, 1] + sq * disc_geom[j, 2]
+                sind = sq * disc_geom[j, 1] - cq * disc_geom[j, 2]
+                d = disc_geom[j, 3] - cm * cm * sind * sind
+                if d <= 0.0 or cosd <= 0.0:
+                    continue
+                rmax = cm * cosd + np.sqrt(d)
+                rmin = disc_geom[j, 4] / rmax
+                if rmax > rmin:
+                    gj = group[j]
+                    idx = off[gj] + nb[gj]
+                    blo[idx] = rmin
+                    bhi[idx] = rmax
+                    nb[gj] += 1
+                continue
+            else:
+                j = always_idx[t - (j1 - j0)]
+            gj = group[j]
+            k = _forbid(A[j], bx[j] * cq - by[j] * sq, C[j], tmp_lo, tmp_hi, 0)
+            for r in range(k):
+                lo_r = tmp_lo[r]
+                hi_r = tmp_hi[r]
+                if not hi_r > lo_r:
+                    continue
+                if lo_r <= 0.0:
+                    if hi_r > low[gj]:
+                        low[gj] = hi_r
+                elif hi_r == _INF:
+                    if lo_r < up[gj]:
+                        up[gj] = lo_r
+                else:
+                    idx = off[gj] + nb[gj]
+                    blo[idx] = lo_r
+                    bhi[idx] = hi_r
+                    nb[gj] += 1
+        # per group: components, then gaps
+        nc_tot = 0
+        low_all = 0.0
+        up_all = _INF
+        for gi in range(n_groups):
+            if low[gi] > low_all:
+                low_all = low[gi]
+            if up[gi] < up_all:
+                up_all = up[gi]
+            # keep only intervals reaching into (low, up)
+            s = off[gi]
+            m = 0
+            for i in range(nb[gi]):
+                if bhi[s + i] > low[gi] and blo[s + i] < up[gi]:
+                    blo[s + m] = blo[s + i]
+                    bhi[s + m] = bhi[s + i]
+                    m += 1
+            nc = _union(blo[s:s + m + 1], bhi[s:s + m + 1], m, c_lo[nc_tot:], c_hi[nc_tot:])
+            if n_groups > 1:
+                counts[gi, q] = _emit_gaps(c_lo[nc_tot:], c_hi[nc_tot:], nc, low[gi], up[gi],
+                                           g_lo[gi, q], g_hi[gi, q], kmax)
+            nc_tot += nc
+        if n_groups > 1:
+            nc = _union(c_lo, c_hi, nc_tot, blo, bhi)
+            counts[n_groups, q] = _emit_gaps(blo, bhi, nc, low_all, up_all, g_lo[n_groups, q],
+                                             g_hi[n_groups, q], kmax)
+        else:
+            counts[n_groups, q] = _emit_gaps(c_lo, c_hi, nc_tot, low_all, up_all, g_lo[n_groups, q],
+                                             g_hi[n_groups, q], kmax)
+    if n_groups == 1:
+        g_lo[0] = g_lo[1]
+        g_hi[0] = g_hi[1]
+        counts[0] = counts[1]
+    return g_lo, g_hi, counts

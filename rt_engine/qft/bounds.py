@@ -218,14 +218,11 @@ def _bounds_numpy(specs, omega, psi, r, dth, p0):
     return combined, per
 
 
-def _bounds_numba(specs, omega, psi, r, dth, p0):
+def _bounds_numba_sort(specs, omega, psi, r, dth, p0):
+    """The first fused kernel (sorts every phase's interval ends); kept as a benchmark reference."""
     from rt_engine.qft._kernel import bounds_kernel
 
-    parts = [spec_constraints(s.type, r, dth, p0, *_weights(s, omega)) for s in specs]
-    A = np.concatenate([p[0] for p in parts]).astype(float)
-    C = np.concatenate([p[1] for p in parts]).astype(float)
-    z = np.concatenate([p[2] for p in parts])
-    group = np.concatenate([np.full(p[0].size, i, dtype=np.int64) for i, p in enumerate(parts)])
+    A, C, z, group = _stacked_constraints(specs, omega, r, dth, p0)
     cpsi, spsi = np.cos(psi), np.sin(psi)
     kmax = 8
     while True:
@@ -235,10 +232,91 @@ def _bounds_numba(specs, omega, psi, r, dth, p0):
         if need <= kmax:
             break
         kmax = need
+    return _split(g_lo, g_hi, counts, len(specs))
+
+
+def _stacked_constraints(specs, omega, r, dth, p0):
+    parts = [spec_constraints(s.type, r, dth, p0, *_weights(s, omega)) for s in specs]
+    A = np.concatenate([p[0] for p in parts]).astype(float)
+    C = np.concatenate([p[1] for p in parts]).astype(float)
+    z = np.concatenate([p[2] for p in parts]).astype(complex)
+    group = np.concatenate([np.full(p[0].size, i, dtype=np.int64) for i, p in enumerate(parts)])
+    return A, C, z, group
+
+
+def _split(g_lo, g_hi, counts, n):
     ks = [max(int(c.max()), 1) for c in counts]
-    per = [(g_lo[i, :, :ks[i]], g_hi[i, :, :ks[i]]) for i in range(len(specs))]
-    n = len(specs)
+    per = [(g_lo[i, :, :ks[i]], g_hi[i, :, :ks[i]]) for i in range(n)]
     return (g_lo[n, :, :ks[n]], g_hi[n, :, :ks[n]]), per
+
+
+_WINDOW_MARGIN = 1e-6     # rad added to every phase window (the windowing must only ever over-select)
+
+
+def phase_windows(A, C, z):
+    """Split constraints into phase-windowed ones and ones solved at every phase.
+
+    ``A ℓ² + Re(e^{jψ} z) ℓ + C ≥ 0`` with A > 0, C > 0 forbids the open disc
+    |λ − c| < R of the λ = ℓe^{jψ} plane, c = −conj(z)/(2A), R² = |z|²/(4A²) − C/A, which does not
+    contain the origin; the ray at phase ψ meets it only for |ψ − arg c| < α, cos α = √(4AC)/|z|.
+    When |z|² ≤ 4AC the constraint never forbids anything (dropped).
+
+    Returns
+    -------
+    win, always : ndarray of bool
+        Windowed constraints and those solved at every phase (the rest are dropped).
+    beta, alpha : ndarray
+        Window centre in [0, 2π) and half-width (with a 1e-6 rad margin), per constraint.
+    """
+    zz = z.real ** 2 + z.imag ** 2
+    four_ac = 4.0 * A * C
+    win = (A > 0) & (C > 0)
+    drop = win & (zz <= four_ac)
+    win &= ~drop
+    with np.errstate(all="ignore"):
+        alpha = np.arccos(np.clip(np.sqrt(np.where(win, four_ac / zz, 0.0)), 0.0, 1.0)) + _WINDOW_MARGIN
+    beta = np.mod(np.arctan2(z.imag, -z.real), 2 * np.pi)
+    return win, ~win & ~drop, beta, np.where(win, alpha, 0.0)
+
+
+def _phase_order(q: int) -> np.ndarray:
+    import numba
+
+    t = max(int(numba.get_num_threads()), 1)
+    return np.concatenate([np.arange(i, q, t) for i in range(t)]).astype(np.int64)
+
+
+def _bounds_numba(specs, omega, psi, r, dth, p0):
+    from rt_engine.qft._kernel import bounds_kernel_fast
+
+    A, C, z, group = _stacked_constraints(specs, omega, r, dth, p0)
+    win, always, beta, alpha = phase_windows(A, C, z)
+    wi = np.flatnonzero(win)
+    o = np.argsort(beta[wi], kind="stable")
+    wi, bw = wi[o], beta[wi][o]
+    beta3 = np.concatenate([bw - 2 * np.pi, bw, bw + 2 * np.pi])
+    idx3 = np.concatenate([wi, wi, wi]).astype(np.int64)
+    amax = float(alpha[wi].max()) if wi.size else 0.0
+    with np.errstate(all="ignore"):
+        cm = np.sqrt(z.real ** 2 + z.imag ** 2) / (2 * A)
+        k = C / A
+        geom = np.where(win[:, None], np.stack([cm, np.cos(beta), np.sin(beta), cm * cm - k, k], axis=1), 0.0)
+    psi_r = np.mod(psi, 2 * np.pi)
+    order = _phase_order(psi.size)
+    kmax = 32
+    while True:
+        g_lo, g_hi, counts = bounds_kernel_fast(psi_r, A, C, z.real.copy(), z.imag.copy(), group, len(specs),
+                                                beta3, idx3, alpha, amax, np.ascontiguousarray(geom),
+                                                np.flatnonzero(always).astype(np.int64),
+                                                order, kmax)
+        need = int(counts.max()) if counts.size else 0
+        if need <= kmax:
+            break
+        kmax = need
+    return _split(g_lo, g_hi, counts, len(specs))
+
+
+_METHODS = {"numba": _bounds_numba, "numpy": _bounds_numpy, "numba-sort": _bounds_numba_sort}
 
 
 def compute_bounds(specs, omegas, P, P0, psi_deg, method: str = "numba"):
@@ -255,8 +333,9 @@ def compute_bounds(specs, omegas, P, P0, psi_deg, method: str = "numba"):
         Nominal plant.
     psi_deg : ndarray, shape (Q,)
         Nominal loop phase grid (deg).
-    method : {"numba", "numpy"}
-        The fused compiled kernel or the numpy reference (same results).
+    method : {"numba", "numpy", "numba-sort"}
+        The fast compiled kernel (phase windows, block merge), the numpy reference, or the first
+        compiled kernel (sorts every phase); all give the same intervals.
 
     Returns
     -------
@@ -266,9 +345,9 @@ def compute_bounds(specs, omegas, P, P0, psi_deg, method: str = "numba"):
     """
     if not specs:
         raise DesignError("specs: need at least one spec")
-    if method not in ("numba", "numpy"):
-        raise DesignError(f"method: unknown {method!r}")
-    fn = _bounds_numba if method == "numba" else _bounds_numpy
+    fn = _METHODS.get(method)
+    if fn is None:
+        raise DesignError(f"method: unknown {method!r}; one of {', '.join(_METHODS)}")
     psi = np.radians(np.asarray(psi_deg, dtype=float))
     out = []
     for f, omega in enumerate(omegas):

@@ -16,6 +16,8 @@ def add_parser(subparsers) -> None:
     src.add_argument("--preset", help="paper-clipped | paper-model")
     src.add_argument("--file", help="design description (.json, .yaml or .yml)")
     p.add_argument("--auto", action="store_true", help="run automatic loop shaping")
+    p.add_argument("--auto-prefilter", action="store_true",
+                   help="design the prefilter for the tracking specs automatically")
     p.add_argument("--json", action="store_true", help="print the full design result as JSON")
     p.add_argument("--plot", metavar="OUT.html", help="write Nichols/validation charts as HTML")
     p.set_defaults(func=run)
@@ -70,6 +72,10 @@ def _summary(res: dict) -> str:
     if "auto" in res:
         a = res["auto"]
         lines.append(f"auto: {a['message']} in {a['elapsed_s']:.2f} s")
+    if "auto_prefilter" in res:
+        a = res["auto_prefilter"]
+        lines.append(f"auto prefilter: {a['message']} in {a['elapsed_s']:.2f} s "
+                     f"(margin {a['recheck']['margin_db']:.2f} dB)")
     return "\n".join(lines)
 
 
@@ -87,6 +93,8 @@ def run(args) -> int:
         raise CliError("need --preset NAME or --file PATH")
     if args.auto:
         desc["auto"] = desc.get("auto") or True
+    if getattr(args, "auto_prefilter", False):
+        desc["auto_prefilter"] = desc.get("auto_prefilter") or True
     try:
         res = evaluate_design(desc)
     except DesignError as exc:

@@ -42,6 +42,12 @@ def parse_roots(raw, field_name: str) -> np.ndarray:
     return arr
 
 
+def _same_roots(a: np.ndarray, b: np.ndarray) -> bool:
+    if a.size != b.size:
+        return False
+    return bool(np.allclose(np.sort_complex(a), np.sort_complex(b), rtol=1e-9, atol=1e-12))
+
+
 def _conjugate_closed(r: np.ndarray) -> bool:
     cplx = r[np.abs(r.imag) > 1e-9 * np.maximum(1.0, np.abs(r))]
     if cplx.size == 0:
@@ -63,12 +69,16 @@ class Zpk:
         Conjugate-closed roots (rad/s).
     delay : float
         Input delay (s), ≥ 0.
+    elements : tuple of dict
+        Optional loop-shaping element list with stable ids (see :mod:`rt_engine.qft.shaping`);
+        when set, ``zeros``/``poles`` are the concatenation of the elements' roots.
     """
 
     gain: float
     zeros: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=complex))
     poles: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=complex))
     delay: float = 0.0
+    elements: tuple = field(default=(), compare=False, repr=False)
 
     def __post_init__(self):
         self.zeros = np.asarray(self.zeros, dtype=complex).ravel()
@@ -116,14 +126,18 @@ class Zpk:
         """``{"gain", "zeros", "poles", "delay"}`` with complex roots as [re, im]."""
         def enc(r):
             return [float(x.real) if abs(x.imag) == 0 else [float(x.real), float(x.imag)] for x in r]
-        return {"gain": self.gain, "zeros": enc(self.zeros), "poles": enc(self.poles), "delay": self.delay}
+        out = {"gain": self.gain, "zeros": enc(self.zeros), "poles": enc(self.poles), "delay": self.delay}
+        if self.elements:
+            out["elements"] = [dict(e) for e in self.elements]
+        return out
 
     @classmethod
     def from_json(cls, raw, field_name: str = "controller") -> Zpk:
         """Parse ``{"gain", "zeros", "poles", "delay"?}`` (or ``{"num", "den"}``)."""
         if not isinstance(raw, Mapping):
             raise DesignError(f"{field_name}: expected an object with gain, zeros, poles")
-        unknown = set(raw) - {"gain", "zeros", "poles", "delay", "num", "den", "hf_gain", "hf_gain_db"}
+        unknown = set(raw) - {"gain", "zeros", "poles", "delay", "num", "den", "hf_gain", "hf_gain_db",
+                               "elements"}
         if unknown:
             raise DesignError(f"{field_name}.{sorted(unknown)[0]}: unknown field")
         delay = raw.get("delay", 0.0) or 0.0
@@ -144,6 +158,15 @@ class Zpk:
             raise DesignError(f"{field_name}.gain: must be a number")
         zeros = parse_roots(raw.get("zeros", []), f"{field_name}.zeros")
         poles = parse_roots(raw.get("poles", []), f"{field_name}.poles")
+        if raw.get("elements"):
+            from rt_engine.qft.shaping import from_elements
+
+            G = from_elements(gain, raw["elements"], float(delay), f"{field_name}.elements")
+            for given, built, key in ((zeros, G.zeros, "zeros"), (poles, G.poles, "poles")):
+                if ("zeros" in raw if key == "zeros" else "poles" in raw) and not _same_roots(given, built):
+                    raise DesignError(f"{field_name}.elements: do not match {field_name}.{key} "
+                                      "(send one or the other)")
+            return G
         if zeros.size > poles.size:
             raise DesignError(f"{field_name}: improper ({zeros.size} zeros > {poles.size} poles)")
         return cls(float(gain), zeros, poles, float(delay))

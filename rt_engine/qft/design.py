@@ -27,7 +27,8 @@ from rt_engine.qft.specs import parse_spec
 __all__ = ["Design", "parse_description", "evaluator_for", "evaluate_design", "TOP_FIELDS"]
 
 TOP_FIELDS = {"preset", "name", "plant", "frd", "params", "nominal", "frequencies_hz", "specs",
-              "phase_step_deg", "controller", "prefilter", "grid", "auto", "bounds_method"}
+              "phase_step_deg", "controller", "prefilter", "grid", "auto", "bounds_method", "edits",
+              "auto_prefilter"}
 _CACHE: OrderedDict[str, Evaluator] = OrderedDict()
 _CACHE_SIZE = 16
 
@@ -47,6 +48,7 @@ class Design:
     auto: dict | None
     method: str
     normalized: dict
+    auto_prefilter: dict | None = None
 
 
 def _number(raw, fld, positive=False):
@@ -191,6 +193,13 @@ def parse_description(desc: Mapping) -> Design:
         raise DesignError("grid.f_max_hz: must be above grid.f_min_hz")
     dense = 2 * np.pi * np.unique(np.concatenate([np.logspace(np.log10(f_min), np.log10(f_max), n), f_hz]))
     controller = Zpk.from_json(d["controller"]) if d.get("controller") is not None else None
+    edits = d.get("edits")
+    if edits is not None:
+        from rt_engine.qft.shaping import apply_edits
+
+        if controller is None:
+            raise DesignError("edits: need a controller to edit (e.g. \"controller\": {\"gain\": 1})")
+        controller = apply_edits(controller, edits, "edits")
     prefilter = Zpk.from_json(d["prefilter"], "prefilter") if d.get("prefilter") is not None else None
     auto = d.get("auto")
     if auto is True:
@@ -199,16 +208,29 @@ def parse_description(desc: Mapping) -> Design:
         auto = None
     elif not isinstance(auto, Mapping):
         raise DesignError("auto: must be true/false or an options object")
-    method = d.get("bounds_method", "numpy")
-    if method not in ("numpy", "numba"):
-        raise DesignError("bounds_method: must be 'numpy' or 'numba'")
+    method = d.get("bounds_method", "numba")
+    if method not in ("numpy", "numba", "numba-sort"):
+        raise DesignError("bounds_method: must be 'numba' (default), 'numpy' or 'numba-sort'")
+    apf = d.get("auto_prefilter")
+    if apf is True:
+        apf = {}
+    elif apf in (False, None):
+        apf = None
+    elif not isinstance(apf, Mapping):
+        raise DesignError("auto_prefilter: must be true/false or an options object")
+    if apf is not None and not any(s.type == "tracking" for s in specs):
+        raise DesignError("auto_prefilter: the design has no tracking spec")
+    if apf is not None and controller is None and auto is None:
+        raise DesignError("auto_prefilter: needs a controller (or \"auto\")")
     d["name"] = name
     return Design(name, plant, 2 * np.pi * f_hz, specs, phase, dense, controller, prefilter,
-                  dict(auto) if auto is not None else None, method, d)
+                  dict(auto) if auto is not None else None, method, d,
+                  dict(apf) if apf is not None else None)
 
 
 def _cache_key(d: dict) -> str:
-    key = {k: v for k, v in d.items() if k not in ("controller", "prefilter", "auto", "name")}
+    key = {k: v for k, v in d.items()
+           if k not in ("controller", "prefilter", "auto", "name", "edits", "auto_prefilter")}
     return json.dumps(key, sort_keys=True, default=str)
 
 
@@ -234,7 +256,9 @@ def evaluate_design(description: Mapping) -> dict:
     ----------
     description : dict
         See docs/qft.md ("Design description"). With ``"auto": true`` (or an options object)
-        the automatic loop shaper replaces the controller (the given one seeds it).
+        the automatic loop shaper replaces the controller (the given one seeds it); ``"edits"``
+        are applied in order to the controller first; ``"auto_prefilter"`` designs the prefilter
+        for the tracking specs (after auto shaping, if any).
 
     Returns
     -------
@@ -257,4 +281,10 @@ def evaluate_design(description: Mapping) -> dict:
 
         auto_report = autoshape(ev, design.auto, seed_controller=controller)
         controller = auto_report["controller_zpk"]
-    return build_result(design, ev, controller, auto_report)
+    pf_report = None
+    if design.auto_prefilter is not None:
+        from rt_engine.qft.prefilter import design_prefilter
+
+        pf_report = design_prefilter(ev, controller, design.auto_prefilter)
+        design.prefilter = pf_report["prefilter_zpk"]
+    return build_result(design, ev, controller, auto_report, pf_report)

@@ -125,7 +125,7 @@ class Evaluator:
         Bounds method (``"numba"`` or ``"numpy"``).
     """
 
-    def __init__(self, plant, omegas, specs, phase_deg, dense, method="numpy"):
+    def __init__(self, plant, omegas, specs, phase_deg, dense, method="numba"):
         self.plant, self.specs = plant, specs
         self.omegas = np.asarray(omegas, float)
         self.phase_deg = np.asarray(phase_deg, float)

@@ -57,7 +57,8 @@ def _controller_json(G: Zpk | None, omega_hf: float):
     return d
 
 
-def build_result(design, ev, G: Zpk | None, auto_report: dict | None = None) -> dict:
+def build_result(design, ev, G: Zpk | None, auto_report: dict | None = None,
+                 prefilter_report: dict | None = None) -> dict:
     """Assemble the design result for a parsed design, its evaluator and a controller.
 
     Parameters
@@ -68,6 +69,8 @@ def build_result(design, ev, G: Zpk | None, auto_report: dict | None = None) -> 
         The controller (None: templates and bounds only).
     auto_report : dict, optional
         The automatic loop shaper's report.
+    prefilter_report : dict, optional
+        The automatic prefilter design's report (``result["auto_prefilter"]``).
     """
     omega_hf = 10 * float(ev.omegas.max())
     static = getattr(ev, "_static_json", None)
@@ -86,6 +89,8 @@ def build_result(design, ev, G: Zpk | None, auto_report: dict | None = None) -> 
         res.update(analyse(ev, G, design.prefilter))
     if auto_report is not None:
         res["auto"] = {k: v for k, v in auto_report.items() if k != "controller_zpk"}
+    if prefilter_report is not None:
+        res["auto_prefilter"] = {k: v for k, v in prefilter_report.items() if k != "prefilter_zpk"}
     return res
 
 

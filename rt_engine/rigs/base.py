@@ -78,7 +78,8 @@ class Rig(ABC):
 
     def describe(self) -> dict:
         """What the engine advertises to the backend (contract section 3)."""
-        return {"name": self.name, "kind": self.kind, "hardware": self.hardware, "limits": self.limits.to_dict()}
+        return {"name": self.name, "kind": self.kind, "hardware": self.hardware,
+                "limits": self.limits.to_dict()}
 
     @abstractmethod
     def prepare(self, setup: RigSetup) -> None:
@@ -92,17 +93,17 @@ class Rig(ABC):
     def step(self, k: int, row: np.ndarray) -> None:
         """Advance one loop step to sample ``k`` (1-based) and write its row; raise `RigTrip`."""
 
-    def safe_stop(self, estop: bool = False) -> None:
+    def safe_stop(self, estop: bool = False) -> None:  # noqa: B027 - optional hook
         """Voltage 0 and actuator hold (``estop``: the trip was an e-stop). Must not raise."""
 
-    def finish(self) -> None:
+    def finish(self) -> None:  # noqa: B027 - optional hook
         """End the run's session (after completion or after ``safe_stop``)."""
 
     def counters(self) -> dict:
         """Per-run diagnostic counters stored with the telemetry."""
         return {}
 
-    def close(self) -> None:
+    def close(self) -> None:  # noqa: B027 - optional hook
         """Release the rig's resources."""
 
 

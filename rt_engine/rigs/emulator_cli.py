@@ -18,7 +18,8 @@ def add_parser(subparsers) -> None:
     p.add_argument("--watchdog-ms", type=float, default=10.0,
                    help="command watchdog: no valid command within this time -> safe state (default 10)")
     p.add_argument("--rt-priority", type=int, default=None, metavar="P",
-                   help="run under SCHED_FIFO priority P (1-99) if permitted (a rig controller is a real-time task)")
+                   help="run under SCHED_FIFO priority P (1-99) if permitted (a rig controller is a "
+                        "real-time task)")
     p.set_defaults(func=run)
 
 
@@ -57,5 +58,6 @@ def run(args) -> int:
     finally:
         emu.close()
         c = emu.counters
-        print("rig-emulator stopped: " + ", ".join(f"{k}={v}" for k, v in c.items()), file=sys.stderr, flush=True)
+        print("rig-emulator stopped: " + ", ".join(f"{k}={v}" for k, v in c.items()), file=sys.stderr,
+              flush=True)
     return 0

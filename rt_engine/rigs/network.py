@@ -80,8 +80,29 @@ class NetworkRig(Rig):
 
     @classmethod
     def from_arg(cls, name: str, arg: str | None) -> NetworkRig:
-        host, port = parse_hostport(arg, f"rig {name}")
-        return cls(name, host, port)
+        """``HOST:PORT[+KEY=VALUE...]``; keys: ``timeout_steps`` (hard limit, default 10),
+        ``reply_fraction`` (of Ts, default 0.8), ``arm_timeout_s`` (default 1)."""
+        addr, *opts = (arg or "").split("+")
+        host, port = parse_hostport(addr, f"rig {name}")
+        kw: dict = {}
+        limits = Limits()
+        for opt in opts:
+            key, eq, val = opt.partition("=")
+            try:
+                if key == "timeout_steps" and eq:
+                    limits = Limits(timeout_steps=int(val))
+                elif key in ("reply_fraction", "arm_timeout_s") and eq:
+                    kw[key] = float(val)
+                else:
+                    raise RigError(f"rig {name}: unknown option {opt!r} (timeout_steps=N, reply_fraction=F, "
+                                   f"arm_timeout_s=S)")
+            except ValueError as exc:
+                raise RigError(f"rig {name}: bad option {opt!r}: {exc}") from None
+        if not 0 < kw.get("reply_fraction", 0.8) <= 1:
+            raise RigError(f"rig {name}: reply_fraction must be in (0, 1]")
+        if not kw.get("arm_timeout_s", 1.0) > 0:
+            raise RigError(f"rig {name}: arm_timeout_s must be > 0")
+        return cls(name, host, port, limits=limits, **kw)
 
     def describe(self) -> dict:
         d = super().describe()
@@ -140,10 +161,12 @@ class NetworkRig(Rig):
             m = self._await(0, time.monotonic_ns() + 50_000_000)
             if m is not None:
                 if m.status & (P.STATUS_SAFE | P.STATUS_FAULT) or not m.status & P.STATUS_ARMED:
-                    raise RigError(f"rig {self.name}: refused to arm (status {', '.join(P.status_names(m.status))})")
+                    names = ", ".join(P.status_names(m.status))
+                    raise RigError(f"rig {self.name}: refused to arm (status {names})")
                 self.meas = m
                 return
-        raise RigError(f"rig {self.name}: no answer from {self.host}:{self.port} within {self.arm_timeout_s:g} s")
+        raise RigError(f"rig {self.name}: no answer from {self.host}:{self.port} "
+                       f"within {self.arm_timeout_s:g} s")
 
     def _await(self, seq: int, until_ns: int):
         """Wait until ``until_ns`` for the valid measurement of ``seq``; count everything else."""
@@ -215,8 +238,8 @@ class NetworkRig(Rig):
         self.stepper.advance(m.xp, m.f, row, self._diag)
         row[_IVC] = v
         if self.missed_run >= self.timeout_steps:
-            raise RigTrip("timeout", f"measurement timeout: {self.missed_run} consecutive steps without a valid "
-                                     f"measurement from {self.host}:{self.port}")
+            raise RigTrip("timeout", f"measurement timeout: {self.missed_run} consecutive steps without a "
+                                     f"valid measurement from {self.host}:{self.port}")
         if m.status & P.STATUS_SAFE:
             raise RigTrip("rig", f"rig reports safe state ({', '.join(P.status_names(m.status))})")
 

@@ -132,7 +132,8 @@ def decode_command(data: bytes) -> Command:
 def encode_measurement(session: int, seq: int, status: int, xp: float, f: float, xp_cmd: float = math.nan,
                        vp: float = math.nan, u_f: float = math.nan, z: float = math.nan) -> bytes:
     """Pack a measurement datagram (68 bytes)."""
-    return _seal(_MEAS.pack(MAGIC, VERSION, TYPE_MEASUREMENT, session, seq, status, xp, f, xp_cmd, vp, u_f, z))
+    return _seal(_MEAS.pack(MAGIC, VERSION, TYPE_MEASUREMENT, session, seq, status, xp, f, xp_cmd, vp, u_f,
+                            z))
 
 
 def decode_measurement(data: bytes) -> Measurement:

@@ -157,11 +157,13 @@ def test_schedule_shows_the_api_error_beside_the_field(page, lab):
     page.goto(lab.base + "/#/schedule")
     page.wait_for_selector("#schedule-form")
     page.fill("input[name=scale]", "-1")
-    page.fill("input[name=dt]", "0.002")
+    page.fill("input[name=dt]", "0.05")
     page.get_by_role("button", name="Queue experiment").click()
     page.wait_for_selector(".field[data-field=scale] .field-error:not(:empty)")
     assert "greater than 0" in page.inner_text(".field[data-field=scale] .field-error")
-    assert page.inner_text(".field[data-field=dt] .field-error")
+    errs = page.evaluate("() => [...document.querySelectorAll('.field.invalid')].map(e => e.dataset.field)")
+    assert errs == ["scale", "dt"], (errs, page.inner_text("#form-errors"))
+    assert "less than or equal" in page.inner_text(".field[data-field=dt] .field-error")
     shot(page, "schedule-errors")
 
 

@@ -1,7 +1,6 @@
 from __future__ import annotations
 
 import pytest
-
 from engine_helpers import FakeBackend, free_port, start_emulator, stop_process
 
 

@@ -56,7 +56,8 @@ def wait_line(proc: subprocess.Popen, needle: str, timeout: float = 60.0) -> str
 def start_emulator(port: int, watchdog_ms: float = 10.0, rt_priority: int | None = None) -> subprocess.Popen:
     """`qftlab rig-emulator` as a subprocess, returned once it printed its ready line."""
     extra = [] if rt_priority is None else ["--rt-priority", str(rt_priority)]
-    proc = subprocess.Popen(QFTLAB + ["rig-emulator", "--port", str(port), "--watchdog-ms", str(watchdog_ms)] + extra,
+    args = ["rig-emulator", "--port", str(port), "--watchdog-ms", str(watchdog_ms), *extra]
+    proc = subprocess.Popen(QFTLAB + args,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(), cwd=ROOT)
     wait_line(proc, f"listening on 127.0.0.1:{port}")
     return proc
@@ -147,7 +148,8 @@ class FakeBackend:
                         return self._send(204)
                     if p == "/heartbeat":
                         fb.heartbeats += 1
-                        return self._send(200, {"abort": fb.abort_reason is not None, "reason": fb.abort_reason})
+                        return self._send(200, {"abort": fb.abort_reason is not None,
+                                                "reason": fb.abort_reason})
                     parts = p.strip("/").split("/")
                     run_id, what = int(parts[1]), parts[2]
                     if what == "start":
@@ -157,8 +159,8 @@ class FakeBackend:
                         start = int(parse_qs(u.query)["start"][0])
                         a = np.frombuffer(body, dtype="<f8").reshape(-1, N_CHANNELS)
                         fb.chunks[start] = a.copy()
-                        return self._send(200, {"abort": fb.abort_reason is not None, "reason": fb.abort_reason,
-                                                "stored_until": fb.stored_until()})
+                        return self._send(200, {"abort": fb.abort_reason is not None,
+                                                "reason": fb.abort_reason, "stored_until": fb.stored_until()})
                     if what == "finish":
                         if run_id in fb.finished:
                             return self._send(409, {"detail": "already final"})

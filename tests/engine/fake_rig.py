@@ -30,7 +30,8 @@ def main() -> int:
             s.sendto(P.encode_measurement(c.session, c.seq, P.STATUS_HOLD, 0.0, 0.0), addr)
             continue
         status = P.STATUS_ARMED
-        good = P.encode_measurement(c.session, c.seq, status, c.xp_des, 100.0 * c.v_cmd, c.xp_des, 0.0, c.v_cmd, 0.0)
+        good = P.encode_measurement(c.session, c.seq, status, c.xp_des, 100.0 * c.v_cmd, c.xp_des, 0.0,
+                                    c.v_cmd, 0.0)
         replies[c.seq] = good
         k = c.seq
         if c.flags & (P.FLAG_HOLD | P.FLAG_ARM) or k < SILENT_FROM:

@@ -115,9 +115,10 @@ def test_engine_process_serves_the_backend_and_stops_on_sigterm(fake_backend, tm
 
 
 def test_engine_backend_mode_bad_arguments_exit_2(tmp_path):
-    for args, word in ([["--backend", "http://127.0.0.1:9"], "--token-file"],
-                       [["--backend", "http://127.0.0.1:9", "--token-file", str(tmp_path / "none")], "--token-file"],
-                       [["--backend", "http://127.0.0.1:9", "--token-file", __file__, "--rig", "warp"], "warp"]):
+    url = "http://127.0.0.1:9"
+    for args, word in ([["--backend", url], "--token-file"],
+                       [["--backend", url, "--token-file", str(tmp_path / "none")], "--token-file"],
+                       [["--backend", url, "--token-file", __file__, "--rig", "warp"], "warp"]):
         proc = start_engine(args)
         out, err = proc.communicate(timeout=60)
         assert proc.returncode == 2 and len(err.strip().splitlines()) == 1 and word in err, err

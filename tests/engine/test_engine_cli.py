@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from engine_helpers import ROOT
 
+from qftlab.cli import main
 from rt_engine.engine import predict, prepare_run
 from rt_engine.rigs.virtual import VirtualRig
 
@@ -53,11 +54,18 @@ def test_local_run_that_trips_exits_1_with_the_reason(tmp_path):
     ('{"rig": "net9"}', "rig"), ('{"record": "nowhere"}', "nowhere"), ('{"bogus": 1}', "bogus"),
     ('{"duration": -2}', "duration"), ('{"controller": "pid"}', "controller"),
 ])
-def test_bad_spec_exits_2_with_one_line(tmp_path, spec, word):
+def test_bad_spec_exits_2_with_one_line(tmp_path, capsys, spec, word):
     (tmp_path / "s.json").write_text(spec)
-    r = _engine("--run", str(tmp_path / "s.json"), "--out", str(tmp_path / "o"))
-    assert r.returncode == 2, (r.stdout, r.stderr)
-    assert len(r.stderr.strip().splitlines()) == 1 and word in r.stderr, r.stderr
+    assert main(["engine", "--run", str(tmp_path / "s.json"), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and word in err, err
+    assert not (tmp_path / "o").exists()
+
+
+def test_bad_spec_in_a_real_process_exits_2(tmp_path):
+    (tmp_path / "s.json").write_text('{"limits": {"force_n": 1e6}}')
+    r = _engine("--run", str(tmp_path / "s.json"))
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "force_n" in r.stderr
 
 
 def test_envelope_refusal_on_a_hardware_rig_exits_2(tmp_path):

@@ -28,7 +28,7 @@ def runs(tmp_path_factory):
 
 
 def test_realtime_and_fast_give_identical_signals_and_indices(runs):
-    (pf, fast), (pr, rt) = runs["fast"], runs["realtime"]
+    (pf, fast), (_, rt) = runs["fast"], runs["realtime"]
     assert fast.state is rt.state is RunState.COMPLETED
     assert fast.n_samples == rt.n_samples == 6001
     np.testing.assert_array_equal(fast.signals, rt.signals)
@@ -92,15 +92,30 @@ def test_make_rig_parses_names_and_arguments():
     r = make_rig("net1=network:127.0.0.1:9100")
     assert isinstance(r, NetworkRig) and (r.name, r.host, r.port) == ("net1", "127.0.0.1", 9100)
     assert r.describe()["hardware"] is True and r.describe()["limits"]["stroke_m"] == 0.0127
+    r = make_rig("net2=network:10.0.0.5:9100+timeout_steps=40+reply_fraction=0.5")
+    assert r.limits.timeout_steps == 40 and r.reply_fraction == 0.5 and r.host == "10.0.0.5"
     rigs = parse_rig_list("virtual, net1=network:127.0.0.1:9100")
     assert [x.name for x in rigs] == ["virtual", "net1"]
 
 
 @pytest.mark.parametrize("text,msg", [
-    ("warp", "unknown kind 'warp'"), ("n=network", "expected HOST:PORT"), ("n=network:h:99999", "bad address"),
+    ("warp", "unknown kind 'warp'"), ("n=network", "expected HOST:PORT"),
+    ("n=network:h:99999", "bad address"),
     ("n=network:h:x", "port must be an integer"), ("virtual:x", "takes no argument"),
-    ("9bad=virtual", "bad name"), ("virtual,virtual", "duplicate"), ("", "no rig"),
+    ("9bad=virtual", "bad name"), ("n=network:h:1+speed=9", "unknown option"),
+    ("n=network:h:1+timeout_steps=x", "bad option"), ("n=network:h:1+reply_fraction=2", "reply_fraction"),
+    ("virtual,virtual", "duplicate"), ("", "no rig"),
 ])
 def test_bad_rig_arguments(text, msg):
     with pytest.raises(RigError, match=msg):
         parse_rig_list(text)
+
+
+def test_engine_runs_equal_qftlab_simulate(runs):
+    from rt_engine.simulate import simulate
+
+    prep, fast = runs["fast"]
+    sim = simulate(prep.record, prep.params, duration=SPEC["duration"])
+    np.testing.assert_array_equal(fast.signals, sim.signals)
+    for key in ("J1", "J2", "J3", "J4", "J5", "J6"):
+        assert fast.indices[key] == sim.indices[key], key

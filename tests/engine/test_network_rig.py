@@ -59,7 +59,8 @@ def test_kill_9_of_the_emulator_trips_a_timeout_within_10_ms(emulator, tmp_path)
         if k == kill_step:
             os.kill(proc.pid, signal.SIGKILL)
 
-    res = RunExecutor(prep, rig, tmp_path, step_hook=hook, rt=RtOptions(fifo_priority=50), write_csv=False).run()
+    res = RunExecutor(prep, rig, tmp_path, step_hook=hook, rt=RtOptions(fifo_priority=50),
+                      write_csv=False).run()
     rig.close()
     proc.wait(5)
     assert res.state is RunState.ABORTED and res.trip.code == "timeout", res.reason

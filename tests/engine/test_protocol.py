@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import struct
 import zlib
+from pathlib import Path
 
 import pytest
 from hypothesis import given
@@ -85,3 +86,13 @@ def test_nan_command_rejected():
 def test_status_names():
     assert P.status_names(P.STATUS_ARMED | P.STATUS_SAFE | P.STATUS_WATCHDOG) == ["armed", "safe", "watchdog"]
     assert P.status_names(0) == []
+
+
+def test_the_documented_example_bytes():
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "rig-protocol.md").read_text()
+    arm = P.encode_command(0x1234ABCD, 0, P.FLAG_ARM, 0.0005, 0.0, 0.0)
+    step = P.encode_command(0x1234ABCD, 1, 0, 0.0, 0.001, 5.0)
+    ans = P.encode_measurement(0x1234ABCD, 0, P.STATUS_ARMED, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    for data in (arm, step, ans):
+        assert data[-4:].hex(" ").upper() in doc
+    assert arm[16:24].hex(" ").upper() in doc and step[24:40].hex(" ").upper()[:23] in doc

@@ -12,7 +12,7 @@ router = APIRouter(prefix="/audit", tags=["audit"])
 
 
 @router.get("", response_model=AuditsPublic)
-def read_audit(session: SessionDep, p: AdminDep, skip: int = Query(0, ge=0),
+def read_audit(session: SessionDep, p: AdminDep, skip: int = Query(0, ge=0, le=10**9),
                limit: int = Query(100, ge=1, le=1000), action: str | None = Query(None, max_length=64)):
     rows, count = list_audit(session, skip, limit, action)
     return AuditsPublic(data=[AuditPublic.model_validate(r) for r in rows], count=count)

@@ -9,7 +9,7 @@ from __future__ import annotations
 from fastapi import APIRouter, Query
 from sqlalchemy import func, select
 
-from backend.api.deps import CurrentUser, OperatorDep, SessionDep
+from backend.api.deps import CurrentUser, IdPath, OperatorDep, SessionDep
 from backend.crud.audit import audit
 from backend.crud.errors import Invalid, NotFound
 from backend.models import Design
@@ -28,11 +28,11 @@ def evaluate(description: dict, auto: bool) -> tuple[dict, dict | None]:
         desc["auto"] = True
     try:
         result = evaluate_design(desc)
-    except (ValueError, TypeError, KeyError) as exc:
+    except (ValueError, TypeError, KeyError, ArithmeticError) as exc:
         raise Invalid(("body", "description"), str(exc) or type(exc).__name__) from None
     ctrl = result.get("controller") if isinstance(result, dict) else None
     tf = None
-    if isinstance(ctrl, dict) and "gain" in ctrl:
+    if isinstance(ctrl, dict) and "gain" in ctrl and not ctrl.get("delay"):   # runs take delay-free TFs
         try:
             tf = tf_to_json(ctrl)
         except (ValueError, TypeError, KeyError):
@@ -60,7 +60,7 @@ def create(session: SessionDep, p: OperatorDep, body: DesignCreate):
 
 
 @router.get("", response_model=DesignsPublic)
-def read_designs(session: SessionDep, p: CurrentUser, skip: int = Query(0, ge=0),
+def read_designs(session: SessionDep, p: CurrentUser, skip: int = Query(0, ge=0, le=10**9),
                  limit: int = Query(100, ge=1, le=1000)):
     rows = session.scalars(select(Design).order_by(Design.id.desc()).offset(skip).limit(limit)).all()
     return DesignsPublic(data=[DesignPublic.model_validate(r) for r in rows],
@@ -68,7 +68,7 @@ def read_designs(session: SessionDep, p: CurrentUser, skip: int = Query(0, ge=0)
 
 
 @router.get("/{design_id}", response_model=DesignPublic)
-def read_design(session: SessionDep, p: CurrentUser, design_id: int):
+def read_design(session: SessionDep, p: CurrentUser, design_id: IdPath):
     row = session.get(Design, design_id)
     if row is None:
         raise NotFound(f"design {design_id} not found")

@@ -6,7 +6,7 @@ import numpy as np
 from fastapi import APIRouter, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
-from backend.api.deps import EngineDep, HubDep, SessionDep
+from backend.api.deps import MAX_ID, EngineDep, HubDep, IdPath, SessionDep
 from backend.api.routes.runs import run_status
 from backend.crud import engines as crud
 from backend.schemas.lab import (
@@ -60,7 +60,8 @@ def heartbeat(request: Request, session: SessionDep, hub: HubDep, p: EngineDep, 
 
 
 @router.post("/runs/{run_id}/start")
-def start(request: Request, session: SessionDep, hub: HubDep, p: EngineDep, run_id: int, body: EngineStart):
+def start(request: Request, session: SessionDep, hub: HubDep, p: EngineDep, run_id: IdPath,
+          body: EngineStart):
     run = crud.own_run(session, run_id, p.token.id)
     run = crud.start(session, run, body.snapshot, body.n_steps, body.channels, _actor(p))
     request.app.state.watchdog.touch(run.id)
@@ -71,8 +72,8 @@ def start(request: Request, session: SessionDep, hub: HubDep, p: EngineDep, run_
 @router.post("/runs/{run_id}/samples", response_model=SamplesAnswer,
              openapi_extra={"requestBody": {"required": True, "content": {"application/octet-stream": {
                  "schema": {"type": "string", "format": "binary"}}}}})
-async def samples(request: Request, hub: HubDep, p: EngineDep, run_id: int,
-                  start: int = Query(..., ge=0, description="row index of the first row")):
+async def samples(request: Request, hub: HubDep, p: EngineDep, run_id: IdPath,
+                  start: int = Query(..., ge=0, le=MAX_ID, description="row index of the first row")):
     """Raw little-endian float64 rows (n x N_CHANNELS); idempotent by ``start``."""
     body = await request.body()
 
@@ -90,7 +91,8 @@ async def samples(request: Request, hub: HubDep, p: EngineDep, run_id: int,
 
 
 @router.post("/runs/{run_id}/finish")
-def finish(request: Request, session: SessionDep, hub: HubDep, p: EngineDep, run_id: int, body: EngineFinish):
+def finish(request: Request, session: SessionDep, hub: HubDep, p: EngineDep, run_id: IdPath,
+           body: EngineFinish):
     run = crud.own_run(session, run_id, p.token.id)
     run = crud.finish(session, run, body, _actor(p))
     hub.publish_end(run.id, run_status(run))

@@ -19,7 +19,8 @@ router = APIRouter(prefix="/engines", tags=["engines"])
 @router.get("", response_model=EnginesPublic)
 def read_engines(session: SessionDep, settings: SettingsDep, p: CurrentUser):
     engines = session.scalars(select(Engine).order_by(Engine.id)).all()
-    running = dict(session.execute(select(Run.engine_id, Run.id).where(Run.state == RunState.running.value)).all())
+    q = select(Run.engine_id, Run.id).where(Run.state == RunState.running.value)
+    running = dict(session.execute(q).all())
     data = [EnginePublic(id=e.id, name=e.name, state=engine_state(e, settings.ENGINE_HEARTBEAT_TIMEOUT),
                          registered_at=e.registered_at, last_seen=e.last_seen,
                          rigs=[RigPublic.model_validate(r) for r in e.rigs], run_id=running.get(e.id))

@@ -5,7 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter
 from sqlalchemy import select
 
-from backend.api.deps import CurrentUser, OperatorDep, SessionDep
+from backend.api.deps import CurrentUser, IdPath, OperatorDep, SessionDep
 from backend.crud.errors import NotFound
 from backend.crud.experiments import create_experiment
 from backend.models import Experiment, Run
@@ -21,7 +21,7 @@ def create(session: SessionDep, p: OperatorDep, body: ExperimentCreate):
 
 
 @router.get("/{experiment_id}", response_model=ExperimentPublic)
-def read(session: SessionDep, p: CurrentUser, experiment_id: int):
+def read(session: SessionDep, p: CurrentUser, experiment_id: IdPath):
     exp = session.get(Experiment, experiment_id)
     if exp is None:
         raise NotFound(f"experiment {experiment_id} not found")

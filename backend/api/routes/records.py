@@ -6,7 +6,7 @@ from typing import Annotated, Literal
 
 from fastapi import APIRouter, File, Form, Query, UploadFile
 
-from backend.api.deps import CurrentUser, OperatorDep, SessionDep, SettingsDep
+from backend.api.deps import CurrentUser, IdPath, OperatorDep, SessionDep, SettingsDep
 from backend.crud.audit import audit
 from backend.crud.errors import Invalid
 from backend.crud.records import get_record, list_records, upload_record
@@ -28,12 +28,12 @@ def read_records(session: SessionDep, p: CurrentUser,
 
 
 @router.get("/{record_id}", response_model=RecordPublic)
-def read_record(session: SessionDep, p: CurrentUser, record_id: int):
+def read_record(session: SessionDep, p: CurrentUser, record_id: IdPath):
     return _public(get_record(session, record_id))
 
 
 @router.get("/{record_id}/data")
-def read_record_data(session: SessionDep, p: CurrentUser, record_id: int):
+def read_record_data(session: SessionDep, p: CurrentUser, record_id: IdPath):
     """The record as stored (unscaled, in g) for plotting: ``{"name", "dt", "accel_g": [...]}``."""
     import numpy as np
 

@@ -8,7 +8,7 @@ import numpy as np
 from fastapi import APIRouter, Query, Request
 from fastapi.responses import StreamingResponse
 
-from backend.api.deps import CurrentUser, HubDep, OperatorDep, SessionDep
+from backend.api.deps import MAX_ID, CurrentUser, HubDep, IdPath, OperatorDep, SessionDep
 from backend.crud.errors import Invalid, NotFound
 from backend.crud.runs import abort_run, cancel_run, get_indices, get_run, iter_chunks, list_runs, reorder_run
 from backend.csv_export import indices_csv_rows, parse_channels, signal_csv
@@ -31,9 +31,9 @@ def read_runs(session: SessionDep, p: CurrentUser,
               record: str | None = Query(None, max_length=100),
               controller: str | None = Query(None, max_length=32),
               rig: str | None = Query(None, max_length=100),
-              experiment_id: int | None = Query(None),
+              experiment_id: int | None = Query(None, ge=1, le=MAX_ID),
               order: Literal["newest", "queue"] = Query("newest", description="newest first, or queue order"),
-              skip: int = Query(0, ge=0), limit: int = Query(100, ge=1, le=1000)):
+              skip: int = Query(0, ge=0, le=10**9), limit: int = Query(100, ge=1, le=1000)):
     states = [s.strip() for s in state.split(",") if s.strip()] if state else None
     if states and (bad := [s for s in states if s not in STATES]):
         raise Invalid(("query", "state"), f"unknown state(s) {bad}; known: {','.join(STATES)}")
@@ -64,7 +64,7 @@ def indices_csv(session: SessionDep, p: CurrentUser, ids: str = Query(..., max_l
 
 
 @router.get("/{run_id}", response_model=RunDetail)
-def read_run(session: SessionDep, p: CurrentUser, run_id: int):
+def read_run(session: SessionDep, p: CurrentUser, run_id: IdPath):
     run = get_run(session, run_id)
     d = RunDetail.model_validate(run)
     d.indices = get_indices(session, run_id)
@@ -72,7 +72,7 @@ def read_run(session: SessionDep, p: CurrentUser, run_id: int):
 
 
 @router.post("/{run_id}/cancel", response_model=RunPublic)
-def cancel(session: SessionDep, hub: HubDep, p: OperatorDep, run_id: int):
+def cancel(session: SessionDep, hub: HubDep, p: OperatorDep, run_id: IdPath):
     """Cancel a queued run (409 if it is not queued)."""
     run = cancel_run(session, run_id, p.actor, p.user_id)
     hub.publish_end(run.id, run_status(run))
@@ -80,7 +80,7 @@ def cancel(session: SessionDep, hub: HubDep, p: OperatorDep, run_id: int):
 
 
 @router.post("/{run_id}/abort", response_model=RunPublic)
-def abort(session: SessionDep, hub: HubDep, p: OperatorDep, run_id: int, body: RunAbort | None = None):
+def abort(session: SessionDep, hub: HubDep, p: OperatorDep, run_id: IdPath, body: RunAbort | None = None):
     """E-stop a running run: the engine stops within one step of hearing it (409 if not running)."""
     run = abort_run(session, run_id, (body or RunAbort()).reason, p.actor, p.user_id)
     hub.publish_status(run.id, run_status(run))
@@ -88,13 +88,13 @@ def abort(session: SessionDep, hub: HubDep, p: OperatorDep, run_id: int, body: R
 
 
 @router.post("/{run_id}/reorder", response_model=RunPublic)
-def reorder(session: SessionDep, p: OperatorDep, run_id: int, body: RunReorder):
+def reorder(session: SessionDep, p: OperatorDep, run_id: IdPath, body: RunReorder):
     """Set a queued run's priority (higher runs first; ties by id)."""
     return reorder_run(session, run_id, body.priority, p.actor, p.user_id)
 
 
 @router.get("/{run_id}/indices", response_model=IndicesPublic)
-def read_indices(session: SessionDep, p: CurrentUser, run_id: int):
+def read_indices(session: SessionDep, p: CurrentUser, run_id: IdPath):
     run = get_run(session, run_id)
     ind = get_indices(session, run_id)
     if ind is None:
@@ -111,7 +111,7 @@ def _channels(channels: str | None) -> list[str]:
 
 @router.get("/{run_id}/signals.csv", response_class=StreamingResponse,
             responses={200: {"content": {"text/csv": {}}}})
-def signals_csv(request: Request, session: SessionDep, p: CurrentUser, run_id: int,
+def signals_csv(request: Request, session: SessionDep, p: CurrentUser, run_id: IdPath,
                 channels: str | None = Query(None, max_length=2000, description="comma list; default all"),
                 decimate: int = Query(1, ge=1, le=100000)):
     """Every stored sample (or every ``decimate``-th), streamed, header ``name [unit]``."""
@@ -130,9 +130,9 @@ def signals_csv(request: Request, session: SessionDep, p: CurrentUser, run_id: i
 
 
 @router.get("/{run_id}/signals")
-def signals_json(session: SessionDep, p: CurrentUser, run_id: int,
+def signals_json(session: SessionDep, p: CurrentUser, run_id: IdPath,
                  channels: str | None = Query(None, max_length=2000),
-                 start: int = Query(0, ge=0), stop: int | None = Query(None, ge=0),
+                 start: int = Query(0, ge=0, le=MAX_ID), stop: int | None = Query(None, ge=0, le=MAX_ID),
                  max_points: int = Query(5000, ge=10, le=200000)):
     """Stored rows ``start``..``stop`` for plotting, decimated to at most ``max_points`` rows:
     ``{"start", "decimation", "channels", "data": [[row], ...], "stored_until"}`` (the WS samples shape)."""

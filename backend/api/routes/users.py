@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Query
 
-from backend.api.deps import AdminDep, SessionDep, SettingsDep
+from backend.api.deps import AdminDep, IdPath, SessionDep, SettingsDep
 from backend.core.security import hash_password
 from backend.crud.audit import audit
 from backend.crud.errors import NotFound
@@ -24,7 +24,7 @@ router = APIRouter(tags=["users"])
 
 
 @router.get("/users", response_model=UsersPublic)
-def read_users(session: SessionDep, p: AdminDep, skip: int = Query(0, ge=0),
+def read_users(session: SessionDep, p: AdminDep, skip: int = Query(0, ge=0, le=10**9),
                limit: int = Query(100, ge=1, le=1000)):
     rows, count = list_users(session, skip, limit)
     return UsersPublic(data=[UserPublic.model_validate(r) for r in rows], count=count)
@@ -40,12 +40,12 @@ def create(session: SessionDep, settings: SettingsDep, p: AdminDep, body: UserCr
 
 
 @router.get("/users/{user_id}", response_model=UserPublic)
-def read_user(session: SessionDep, p: AdminDep, user_id: int):
+def read_user(session: SessionDep, p: AdminDep, user_id: IdPath):
     return get_user(session, user_id)
 
 
 @router.patch("/users/{user_id}", response_model=UserPublic)
-def update_user(session: SessionDep, settings: SettingsDep, p: AdminDep, user_id: int, body: UserUpdate):
+def update_user(session: SessionDep, settings: SettingsDep, p: AdminDep, user_id: IdPath, body: UserUpdate):
     user = get_user(session, user_id)
     changes = body.model_dump(exclude_unset=True)
     if changes.get("password") is not None:
@@ -59,7 +59,7 @@ def update_user(session: SessionDep, settings: SettingsDep, p: AdminDep, user_id
 
 
 @router.post("/users/{user_id}/tokens", response_model=ApiTokenCreated, status_code=201)
-def create_user_token(session: SessionDep, p: AdminDep, user_id: int, body: ApiTokenCreate):
+def create_user_token(session: SessionDep, p: AdminDep, user_id: IdPath, body: ApiTokenCreate):
     """An API token for automation (shown once), limited to the user's role and ``scopes``."""
     user = get_user(session, user_id)
     row, plain = issue_token(session, kind="user", user=user, name=body.name, scopes=body.scopes,
@@ -71,7 +71,7 @@ def create_user_token(session: SessionDep, p: AdminDep, user_id: int, body: ApiT
 
 
 @router.delete("/tokens/{token_id}", response_model=ApiTokenPublic)
-def revoke_token(session: SessionDep, p: AdminDep, token_id: int):
+def revoke_token(session: SessionDep, p: AdminDep, token_id: IdPath):
     row = session.get(ApiToken, token_id)
     if row is None:
         raise NotFound(f"token {token_id} not found")

@@ -14,6 +14,7 @@ import numpy as np
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from starlette.concurrency import run_in_threadpool
 
+from backend.api.deps import IdPath
 from backend.api.routes.runs import run_status
 from backend.crud.runs import iter_chunks
 from backend.crud.users import resolve_token
@@ -56,7 +57,7 @@ def _window_from_db(app, run_id: int, dt: float, n_stored: int, rows: int) -> tu
 
 
 @router.websocket("/runs/{run_id}/live")
-async def live(ws: WebSocket, run_id: int):
+async def live(ws: WebSocket, run_id: IdPath):
     await ws.accept()
     app = ws.app
     hub = app.state.hub

@@ -49,7 +49,7 @@ export async function render(root, route, session) {
     h("span", { class: "check" }, coupling, h("label", { for: "law-coupling" }, "include the floor-2 coupling terms (c12, k12)")), h("span", { class: "field-error" }));
   const rig = field("Rig", select([...rigs.values()].map((r) => [r.name, `${r.name} (${r.kind}${r.hardware ? ", hardware" : ""}${r.online ? "" : ", no engine online"})`]), "virtual"), { name: "rig" });
   const mode = field("Mode", select([["fast", "fast (as fast as possible)"], ["realtime", "real time (paced)"]], "fast"), { name: "mode", help: "hardware rigs always run in real time" });
-  const dt = field("Loop step Ts [s]", h("input", { type: "number", step: "0.0001", min: "0", value: "0.0005" }), { name: "dt", help: "RK4: must be ≤ 8e-4 s" });
+  const dt = field("Loop step Ts [s]", h("input", { type: "number", step: "0.0001", min: "0", value: "0.0005" }), { name: "dt", help: "RK4 is stable only below about 8.9e-4 s (MODEL.md)" });
   const dur = field("Duration [s]", h("input", { type: "number", step: "any", min: "0", placeholder: "whole record" }), { name: "duration" });
   const name = field("Experiment name", h("input", { type: "text", placeholder: "optional" }), { name: "name" });
   const prio = field("Priority", h("input", { type: "number", step: "1", value: "0" }), { name: "priority", help: "higher runs first" });
