@@ -25,13 +25,70 @@ def parse_channels(spec: str | None) -> list[str]:
     return names
 
 
-def format_block(a: np.ndarray) -> str:
-    """Rows of floats as CSV lines (shortest round-trip repr of each value)."""
-    if a.size == 0:
-        return ""
+SIG_DIGITS = 15      # significant digits written (float64 holds 15.95): relative error < 1e-14
+_PAD = 0
+
+
+def _format_slow(a: np.ndarray) -> bytes:
     n, k = a.shape
     line = ",".join(["%r"] * k) + "\n"
-    return (line * n) % tuple(a.ravel().tolist())
+    return ((line * n) % tuple(a.ravel().tolist())).encode()
+
+
+def format_block(a: np.ndarray) -> bytes:
+    """Rows of floats as CSV lines, formatted with array operations only.
+
+    Each value is written in the shortest of ``d.ddd``/``d.ddde-N`` with ``SIG_DIGITS``
+    significant digits (trailing zeros dropped; ``0`` for zero). The text of all values is laid
+    out in a fixed-width byte grid and the padding is dropped in one boolean selection. Blocks
+    with NaN/inf or extreme exponents fall back to Python's ``repr``.
+    """
+    a = np.ascontiguousarray(a, dtype=np.float64)
+    if a.size == 0:
+        return b""
+    n, k = a.shape
+    x = a.ravel()
+    ax = np.abs(x)
+    zero = ax == 0
+    safe = np.where(zero, 1.0, ax)
+    if not np.isfinite(x).all() or safe.min() < 1e-280 or safe.max() > 1e280:
+        return _format_slow(a)
+    P = SIG_DIGITS
+    e = np.floor(np.log10(safe)).astype(np.int64)
+    m = np.rint(safe * np.power(10.0, (P - 1) - e))
+    low, high = m < 10.0 ** (P - 1), m >= 10.0**P          # log10 rounding at decade edges
+    e = e - low + high
+    m = np.where(low | high, np.rint(safe * np.power(10.0, (P - 1) - e)), m)
+    over = m >= 10.0**P                                     # 9.99..95 rounding up a decade
+    e, m = e + over, np.where(over, m / 10.0, m)
+    mi = m.astype(np.int64)
+    N = x.size
+    digits = np.empty((N, P), np.uint8)
+    for j in range(P - 1, -1, -1):
+        digits[:, j] = mi % 10
+        mi //= 10
+    W = P + 8                                               # sign d . ddd e - eee sep
+    buf = np.full((N, W), _PAD, np.uint8)
+    buf[:, 0] = np.where(np.signbit(x) & ~zero, ord("-"), _PAD)
+    buf[:, 1] = digits[:, 0] + 48
+    frac = digits[:, 1:]
+    trailing = np.logical_and.accumulate(frac[:, ::-1] == 0, axis=1)[:, ::-1]
+    buf[:, 3:P + 2] = np.where(trailing, _PAD, frac + 48)
+    buf[:, 2] = np.where(trailing[:, 0], _PAD, ord("."))
+    ae = np.abs(e)
+    has_e = e != 0
+    buf[:, P + 2] = np.where(has_e, ord("e"), _PAD)
+    buf[:, P + 3] = np.where(e < 0, ord("-"), _PAD)
+    buf[:, P + 4] = np.where(has_e & (ae >= 100), ae // 100 + 48, _PAD)
+    buf[:, P + 5] = np.where(has_e & (ae >= 10), ae // 10 % 10 + 48, _PAD)
+    buf[:, P + 6] = np.where(has_e, ae % 10 + 48, _PAD)
+    buf[zero, 1] = ord("0")
+    buf[zero, 2:P + 7] = _PAD
+    sep = np.full((n, k), ord(","), np.uint8)
+    sep[:, -1] = ord("\n")
+    buf[:, W - 1] = sep.ravel()
+    flat = buf.ravel()
+    return flat[flat != _PAD].tobytes()
 
 
 def signal_csv(chunks, channels: list[str], decimate: int = 1) -> Iterator[bytes]:
@@ -50,10 +107,10 @@ def signal_csv(chunks, channels: list[str], decimate: int = 1) -> Iterator[bytes
         pending.append(a)
         pending_rows += len(a)
         if pending_rows >= BLOCK_ROWS:
-            yield format_block(np.concatenate(pending)).encode()
+            yield format_block(np.concatenate(pending))
             pending, pending_rows = [], 0
     if pending:
-        yield format_block(np.concatenate(pending)).encode()
+        yield format_block(np.concatenate(pending))
 
 
 INDEX_COLUMNS = [("J1", "-"), ("J2", "-"), ("J3", "cm"), ("J4", "m/s^2"), ("J5", "-"), ("J6", "N"),

@@ -69,7 +69,8 @@ def main() -> int:
                 try:
                     page.wait_for_function(ready, timeout=60000)
                 except Exception:
-                    print("live page never filled:", page.url, page.inner_text("#page")[:500], lab.run(run_id)["state"])
+                    print("live page never filled:", page.url, page.inner_text("#page")[:500],
+                          lab.run(run_id)["state"])
                     raise
                 page.evaluate("() => window.__qftlab.live.resetCounters()")
                 time.sleep(6)

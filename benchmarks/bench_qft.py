@@ -17,12 +17,13 @@ from rt_engine.qft.specs import parse_spec
 
 
 def best_of(fn, n=5):
+    """Median wall time of n runs (the box is shared: medians, not minima)."""
     ts = []
     for _ in range(n):
-        t = time.monotonic()
+        t = time.perf_counter()
         fn()
-        ts.append(time.monotonic() - t)
-    return min(ts)
+        ts.append(time.perf_counter() - t)
+    return float(np.median(ts))
 
 
 def loop_bounds(specs, omegas, P, P0, psi_deg):
@@ -69,14 +70,20 @@ def main():
     P, P0 = d.plant.response(d.omegas), d.plant.nominal_response(d.omegas)
     psi = -np.arange(720) * 0.5
     print(f"template: {P.shape[1]} points × {P.shape[0]} frequencies × {psi.size} phases")
+    t = time.perf_counter()
+    compute_bounds(d.specs, d.omegas, P, P0, psi, method="numba")       # first call: load/compile kernels
+    compute_bounds(d.specs, d.omegas, P, P0, psi, method="numba-sort")
+    print(f"first numba call (cache load or compile): {(time.perf_counter() - t) * 1e3:.0f} ms")
+    import os
+    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores (figures are medians)")
     for label, specs in (("W1 only", d.specs[:1]), ("W1 + W3 (preset)", d.specs)):
-        compute_bounds(specs, d.omegas, P, P0, psi, method="numba")     # compile / warm
         t_np = best_of(lambda s=specs: compute_bounds(s, d.omegas, P, P0, psi, method="numpy"))
-        t_nb = best_of(lambda s=specs: compute_bounds(s, d.omegas, P, P0, psi, method="numba"))
+        t_ns = best_of(lambda s=specs: compute_bounds(s, d.omegas, P, P0, psi, method="numba-sort"))
+        t_nb = best_of(lambda s=specs: compute_bounds(s, d.omegas, P, P0, psi, method="numba"), n=15)
         t_loop = best_of(lambda s=specs: loop_bounds(s, d.omegas, P, P0, psi), n=1)
-        print(f"bounds {label}: numpy {t_np * 1e3:.1f} ms, numba {t_nb * 1e3:.1f} ms, "
-              f"python loop {t_loop * 1e3:.0f} ms  (loop/numpy {t_loop / t_np:.0f}x, loop/numba "
-              f"{t_loop / t_nb:.0f}x)  target <= 10 ms")
+        print(f"bounds {label}: numba (default, windows+merge) {t_nb * 1e3:.1f} ms, numba-sort "
+              f"{t_ns * 1e3:.1f} ms, numpy {t_np * 1e3:.1f} ms, python loop {t_loop * 1e3:.0f} ms "
+              f"(loop/numba {t_loop / t_nb:.0f}x)  target <= 10 ms")
     spec = parse_spec({"type": "stability", "weight": 2}, 0)
     assert spec.type == "stability"
 
@@ -95,6 +102,14 @@ def main():
         def cold(ev=ev):
             type(ev)(ev.plant, ev.omegas, ev.specs, ev.phase_deg, ev.dense)
         t_cold = best_of(cold, n=3)
+        ts_e = []
+        for k in range(10):
+            t = time.perf_counter()
+            evaluate_design({**base, "edits": [{"op": "add_lead_lag", "w": 10 + k, "phase_deg": 30},
+                                               {"op": "add_notch", "wn": 40, "depth_db": 6, "width": 0.5}]})
+            ts_e.append(time.perf_counter() - t)
+        print(f"{preset}: re-evaluation with 'edits' (add lead/lag + notch) median "
+              f"{np.median(ts_e) * 1e3:.1f} ms, max {max(ts_e) * 1e3:.1f} ms (target <= 16 ms)")
         print(f"{preset}: re-evaluation after one edit (evaluate_design, JSON out) median "
               f"{np.median(ts) * 1e3:.1f} ms, max {max(ts) * 1e3:.1f} ms (target <= 16 ms); "
               f"controller-independent precompute {t_cold * 1e3:.1f} ms")
@@ -110,6 +125,14 @@ def main():
           "specs": [{"type": "stability", "weight": 1.3},
                     {"type": "sensitivity", "weight": {"table": [[0.01, 0.05], [0.1, 0.5], [1, 1.3]]}}],
           "controller": {"gain": 1, "zeros": [-1], "poles": [-10]}, "auto": {"time_limit_s": 4}}
+    import sys
+    sys.path.insert(0, "tests/qft")
+    from test_prefilter import TRACK
+    evaluate_design(TRACK)
+    t = time.perf_counter()
+    r = evaluate_design({**TRACK, "auto_prefilter": True})
+    print(f"auto prefilter (textbook tracking problem): {time.perf_counter() - t:.2f} s: "
+          f"{r['auto_prefilter']['message']}, structure {r['auto_prefilter']['structure']}")
     t = time.monotonic()
     r = evaluate_design(fb)
     print(f"feedback-needing test problem: autoshape {time.monotonic() - t:.2f} s: {r['auto']['message']}, "

@@ -343,8 +343,11 @@ class RunExecutor:
                 try:
                     rig.step(k, row)
                 except RigTrip as exc:
-                    self._trip(exc.code, exc.reason, k)
-                    self.head = k + 1
+                    if exc.row_written:
+                        self._trip(exc.code, exc.reason, k)
+                        self.head = k + 1
+                    else:
+                        self._trip(exc.code, exc.reason, k - 1)
                     break
                 tr = mon.check(row, k)
                 self.head = k + 1
@@ -440,7 +443,11 @@ class RunExecutor:
         except Exception as exc:  # noqa: BLE001 - reported as a failed run
             return self._final(RunState.FAILED, f"rig {self.rig.name} not ready: {exc}")
         if self.uploader is not None:
-            self.uploader.start(self.prep.snapshot, self.n_steps, list(CHANNEL_NAMES))
+            try:
+                self.uploader.start(self.prep.snapshot, self.n_steps, list(CHANNEL_NAMES))
+            except Exception:
+                self.rig.finish()   # disarm the rig: the run never started
+                raise
         fd = os.open(self.spill_path, os.O_CREAT | os.O_TRUNC | os.O_WRONLY, 0o644)
         rfd = os.open(self.spill_path, os.O_RDONLY)
         switch = sys.getswitchinterval()

@@ -107,7 +107,7 @@ def _run_local(args) -> int:
 def execute_job(client, engine_id: int, job: dict, rigs: dict, work_dir: Path, rt=None, stop=None) -> dict:
     """Run one claimed job end to end and report it; returns the finish payload sent."""
     from rt_engine.engine import RunExecutor, prepare_run
-    from rt_engine.engine_client import BackendUnavailable, RunUploader
+    from rt_engine.engine_client import BackendError, BackendUnavailable, RunUploader
     from rt_engine.model.ground_motion import GroundMotion
 
     run_id = int(job["run_id"])
@@ -125,15 +125,21 @@ def execute_job(client, engine_id: int, job: dict, rigs: dict, work_dir: Path, r
                    "indices": {}, "telemetry": {}}
         _finish(client, run_id, payload, stop)
         return payload
+    if stop is not None and stop.event.is_set():
+        payload = {"state": "failed", "reason": "engine stopped before the run started", "trip_step": None,
+                   "n_samples": 0, "indices": {}, "telemetry": {}}
+        _finish(client, run_id, payload, stop)
+        return payload
     uploader = RunUploader(client, engine_id, run_id)
     ex = RunExecutor(prep, rig, work_dir / f"run-{run_id}", uploader=uploader, rt=rt, write_csv=False)
     if stop is not None:
         stop.executor = ex
     try:
         res = ex.run()
-    except BackendUnavailable as exc:   # could not even start the run on the backend
-        payload = {"state": "failed", "reason": f"backend unavailable at start: {exc}", "trip_step": None,
+    except (BackendUnavailable, BackendError) as exc:   # could not even start the run on the backend
+        payload = {"state": "failed", "reason": f"run not started: {exc}", "trip_step": None,
                    "n_samples": 0, "indices": {}, "telemetry": {}}
+        _finish(client, run_id, payload, stop, give_up_s=10.0)
         return payload
     finally:
         if stop is not None:
@@ -146,19 +152,38 @@ def execute_job(client, engine_id: int, job: dict, rigs: dict, work_dir: Path, r
 
 
 def _finish(client, run_id: int, payload: dict, stop=None, give_up_s: float = 600.0):
-    from rt_engine.engine_client import BackendUnavailable
+    """Deliver the finish call, retrying while the backend is away (shorter once stopping)."""
+    from rt_engine.engine_client import BackendError, BackendUnavailable
 
-    t_end = time.monotonic() + give_up_s
+    t0 = time.monotonic()
     delay = 0.1
+    body = _finite(json.loads(json.dumps(payload, default=_json_default)))
     while True:
         try:
-            return client.finish(run_id, json.loads(json.dumps(payload, default=_json_default)))
+            return client.finish(run_id, body)
+        except BackendError as exc:
+            sys.stderr.write(f"qftlab engine: run {run_id}: finish refused: {exc}\n")
+            return None
         except BackendUnavailable:
-            if time.monotonic() > t_end:
+            limit = 5.0 if stop is not None and stop.event.is_set() else give_up_s
+            if time.monotonic() - t0 > limit:
                 sys.stderr.write(f"qftlab engine: run {run_id}: finish not delivered, backend unavailable\n")
                 return None
             time.sleep(delay)
             delay = min(2.0, delay * 2)
+
+
+def _finite(o):
+    """NaN/inf -> None everywhere (strict JSON for the backend)."""
+    import math
+
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    if isinstance(o, dict):
+        return {k: _finite(v) for k, v in o.items()}
+    if isinstance(o, list):
+        return [_finite(v) for v in o]
+    return o
 
 
 def _json_default(o):
@@ -183,6 +208,8 @@ class _Stop:
         ex = self.executor
         if ex is not None:
             ex.request_estop("engine stopped (SIGTERM)")
+            if ex.uploader is not None:   # stopping: don't wait minutes for an absent backend
+                ex.uploader.give_up_s = min(ex.uploader.give_up_s, 5.0)
 
 
 def serve_backend(args) -> int:
@@ -236,7 +263,11 @@ def serve_backend(args) -> int:
             stop.event.wait(args.poll_s * 4)
             continue
         if job:
-            payload = execute_job(client, engine_id, job, rigs, work, rt, stop)
+            try:
+                payload = execute_job(client, engine_id, job, rigs, work, rt, stop)
+            except Exception as exc:  # noqa: BLE001 - one bad run must not take the engine down
+                sys.stderr.write(f"qftlab engine: run {job.get('run_id')}: {type(exc).__name__}: {exc}\n")
+                continue
             print(f"run {job.get('run_id')} {payload['state']}"
                   + (f": {payload['reason']}" if payload.get("reason") else ""), flush=True)
             continue

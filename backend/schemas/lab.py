@@ -5,7 +5,7 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from backend.schemas.common import Strict
 
@@ -92,6 +92,14 @@ class EnginesPublic(BaseModel):
 class EngineRegister(BaseModel):
     name: str = Field(min_length=1, max_length=100)
     rigs: list[RigIn] = Field(min_length=1, max_length=50)
+
+    @field_validator("rigs")
+    @classmethod
+    def _unique_names(cls, v: list[RigIn]) -> list[RigIn]:
+        names = [r.name for r in v]
+        if dups := sorted({n for n in names if names.count(n) > 1}):
+            raise ValueError(f"rig names must be unique, repeated: {', '.join(dups)}")
+        return v
 
 
 class EngineRegistered(BaseModel):

@@ -38,10 +38,10 @@ export const COLORS = ["#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#
 export function layout(title, xTitle, yTitle, extra = {}) {
   return {
     title: { text: title, font: { size: 14 }, x: 0.01, xanchor: "left" },
-    margin: { l: 64, r: 24, t: 34, b: 44 },
+    margin: { l: 64, r: 24, t: 34, b: 62 },
     xaxis: { title: { text: xTitle }, zeroline: false, automargin: true },
     yaxis: { title: { text: yTitle }, zeroline: true, automargin: true },
-    legend: { orientation: "h", y: -0.22, x: 0 },
+    legend: { orientation: "h", y: -0.3, x: 0, yanchor: "top" },
     hovermode: "closest",
     paper_bgcolor: "rgba(0,0,0,0)",
     plot_bgcolor: "#fff",

@@ -259,7 +259,9 @@ class Evaluator:
             w = s.weight(self.omegas)
             for f in range(self.omegas.size):
                 if s.type == "tracking":
-                    val = float(v[f].max() / v[f].min())
+                    with np.errstate(all="ignore"):
+                        val = float(v[f].max() / v[f].min())
+                    val = np.inf if np.isnan(val) else val
                     lim = float(w[f] / s.lower(self.omegas)[f])
                 else:
                     val, lim = float(v[f].max()), float(w[f])

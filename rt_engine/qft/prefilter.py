@@ -8,7 +8,8 @@ frequency F must place the whole spread inside the tracking band:
 (feasible where the spread ≤ W6b/W6a, i.e. where G meets the tracking bound). F is sought as
 ``F(s) = K ∏(1 + s/z_k) / ∏(1 + s/p_k)`` (stable, minimum phase, proper; only |F| matters) on the
 design frequencies and the dense grid: differential evolution over log10 K and log10 corners
-minimises the squared dB violation of the band plus a small pull towards its centre (margin),
+minimises the squared dB violation of the band (shrunk by min(¼ width, 0.05 dB) per side, to land
+strictly inside) plus a small pull towards its centre,
 structures tried from the simplest (a gain) up to ``n_poles`` poles. The result is re-checked
 independently (:func:`recheck_prefilter`): |F·T_i| against both weights, every template point,
 design frequencies and dense grid, evaluated directly from the plant responses.
@@ -62,13 +63,16 @@ def tracking_band(ev, G: Zpk):
 
 
 def _log_mag(x, n_p, n_z, omega):
+    """log10 |F(jω)| for parameter vector(s) x, shape (D,) or (D, S) → (W,) or (S, W)."""
+    x = np.asarray(x, float)
     lw = np.log10(omega)
-    out = np.full(omega.shape, x[0])
+    xs = x.reshape(x.shape[0], -1)
+    out = np.repeat(xs[0][:, None], lw.size, axis=1)
     for k in range(n_p):
-        out -= 0.5 * np.log10(1 + 10 ** (2 * (lw - x[1 + k])))
+        out -= 0.5 * np.log10(1 + 10 ** (2 * (lw[None, :] - xs[1 + k][:, None])))
     for k in range(n_z):
-        out += 0.5 * np.log10(1 + 10 ** (2 * (lw - x[1 + n_p + k])))
-    return out
+        out += 0.5 * np.log10(1 + 10 ** (2 * (lw[None, :] - xs[1 + n_p + k][:, None])))
+    return out[0] if x.ndim == 1 else out
 
 
 def _zpk(x, n_p, n_z) -> Zpk:
@@ -116,7 +120,7 @@ def _int(opts, key, default, lo, hi):
 
 
 def design_prefilter(ev, G: Zpk, options: dict | None = None) -> dict:
-    """Find a prefilter F (gain + up to ``n_poles`` real poles, ``n_zeros`` real zeros) meeting the tracking band.
+    """Find a prefilter F (gain, up to ``n_poles`` real poles, ``n_zeros`` zeros) inside the tracking band.
 
     Parameters
     ----------
@@ -125,7 +129,7 @@ def design_prefilter(ev, G: Zpk, options: dict | None = None) -> dict:
         The feedback controller (fixed).
     options : dict, optional
         ``n_poles`` (max, default 3), ``n_zeros`` (max, default 2, ≤ poles), ``seed`` (0),
-        ``maxiter`` (150 per structure), ``time_limit_s`` (4).
+        ``maxiter`` (60 per structure), ``time_limit_s`` (4).
 
     Returns
     -------
@@ -140,7 +144,7 @@ def design_prefilter(ev, G: Zpk, options: dict | None = None) -> dict:
     n_p_max = _int(opts, "n_poles", 3, 0, 6)
     n_z_max = min(_int(opts, "n_zeros", 2, 0, 6), n_p_max)
     seed = _int(opts, "seed", 0, 0, 2**31 - 1)
-    maxiter = _int(opts, "maxiter", 150, 1, 10000)
+    maxiter = _int(opts, "maxiter", 60, 1, 10000)
     tlim = opts.get("time_limit_s", 4.0)
     if isinstance(tlim, bool) or not isinstance(tlim, int | float) or not 0 < tlim <= 600:
         raise DesignError("auto_prefilter.time_limit_s: must be in (0, 600]")
@@ -149,6 +153,9 @@ def design_prefilter(ev, G: Zpk, options: dict | None = None) -> dict:
     feasible = bool(np.all(lo <= hi))
     llo, lhi = np.log10(lo), np.log10(hi)
     mid = 0.5 * (llo + lhi)
+    # aim strictly inside: shrink the band by a quarter of its width, at most 0.05 dB per side
+    inset = np.clip(0.25 * (lhi - llo), 0.0, 0.05 / 20)
+    llo, lhi = llo + inset, lhi - inset
     lwr = (np.log10(omega.min()) - 1, np.log10(omega.max()) + 1)
     g0 = float(np.median(mid))
     structures = [(n_p, n_z) for total in range(2 * n_p_max + 1) for n_p in range(n_p_max + 1)
@@ -158,10 +165,12 @@ def design_prefilter(ev, G: Zpk, options: dict | None = None) -> dict:
         def cost(x, n_p=n_p, n_z=n_z):
             lf = _log_mag(x, n_p, n_z, omega)
             v = np.maximum(lf - lhi, 0) + np.maximum(llo - lf, 0)
-            return 1e4 * float(np.sum(v * v)) + 1e-3 * float(np.mean((lf - mid) ** 2))
+            out = 1e4 * np.sum(v * v, axis=-1) + 1e-3 * np.mean((lf - mid) ** 2, axis=-1)
+            return float(out) if np.ndim(out) == 0 else out
         bounds = [(g0 - 3, g0 + 3)] + [lwr] * (n_p + n_z)
-        res = differential_evolution(cost, bounds, seed=seed, maxiter=maxiter, popsize=12, tol=1e-10,
-                                     polish=True, callback=lambda *a, **k: time.monotonic() - t0 > tlim)
+        res = differential_evolution(cost, bounds, seed=seed, maxiter=maxiter, popsize=15, tol=1e-12,
+                                     polish=True, vectorized=True, updating="deferred",
+                                     callback=lambda *a, **k: time.monotonic() - t0 > tlim)
         F = _zpk(res.x, n_p, n_z)
         check = recheck_prefilter(ev, G, F)
         cand = (not check["ok"], -check["margin_db"], F, (n_p, n_z), check)

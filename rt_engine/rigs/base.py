@@ -34,12 +34,14 @@ class RigError(ValueError):
 
 
 class RigTrip(Exception):
-    """Raised by `Rig.step` when the rig trips the run (``code`` as in `rt_engine.safety.Trip`)."""
+    """Raised by `Rig.step` when the rig trips the run (``code`` as in `rt_engine.safety.Trip`).
+    ``row_written``: the step's row was written before the trip and is kept as a sample."""
 
-    def __init__(self, code: str, reason: str):
+    def __init__(self, code: str, reason: str, row_written: bool = False):
         super().__init__(reason)
         self.code = code
         self.reason = reason
+        self.row_written = row_written
 
 
 @dataclass

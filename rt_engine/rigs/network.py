@@ -239,9 +239,10 @@ class NetworkRig(Rig):
         row[_IVC] = v
         if self.missed_run >= self.timeout_steps:
             raise RigTrip("timeout", f"measurement timeout: {self.missed_run} consecutive steps without a "
-                                     f"valid measurement from {self.host}:{self.port}")
+                                     f"valid measurement from {self.host}:{self.port}", row_written=True)
         if m.status & P.STATUS_SAFE:
-            raise RigTrip("rig", f"rig reports safe state ({', '.join(P.status_names(m.status))})")
+            raise RigTrip("rig", f"rig reports safe state ({', '.join(P.status_names(m.status))})",
+                          row_written=True)
 
     def _send_flags(self, flags: int, count: int):
         xp = self.meas.xp if self.meas is not None else 0.0

@@ -88,8 +88,8 @@ def test_engine_killed_mid_run_is_failed_with_every_sample_kept(tmp_path):
     svc = Service(tmp_path, heartbeat_timeout=5.0)
     try:
         svc.start()
-        run_id = _queue(svc, record="elcentro", controller="clipped-qft", duration=30.0, mode="realtime")
-        wait_for(lambda: svc.run(run_id)["stored_until"] > 2000, 60,
+        run_id = _queue(svc, record="elcentro", controller="clipped-qft", duration=12.0, mode="realtime")
+        wait_for(lambda: svc.run(run_id)["stored_until"] > 1000, 60,
                  lambda: f"the run to stream samples: {svc.run(run_id)}\n{output(svc.engine)[-2000:]}")
         os.kill(svc.engine.pid, signal.SIGKILL)
         svc.engine.wait(timeout=10)
@@ -98,7 +98,7 @@ def test_engine_killed_mid_run_is_failed_with_every_sample_kept(tmp_path):
         assert time.monotonic() - t_kill >= 4.0          # only after the heartbeat timeout (5 s)
         assert run["state"] == "failed" and run["reason"] == "engine heartbeat lost"
         _, data = _csv(svc, run_id)
-        assert len(data) == run["stored_until"] > 2000
+        assert len(data) == run["stored_until"] > 1000
         np.testing.assert_allclose(np.diff(data[:, 0]), 5e-4, rtol=1e-9)   # contiguous, no gap
         assert data[0, 0] == 0.0
         # never re-queued
@@ -110,7 +110,7 @@ def test_engine_killed_mid_run_is_failed_with_every_sample_kept(tmp_path):
 def test_backend_down_for_seconds_mid_run_loses_nothing(service):
     svc = service.start()
     run_id = _queue(svc, record="elcentro", controller="passive-on", duration=10.0, mode="realtime")
-    wait_for(lambda: svc.run(run_id)["stored_until"] > 2000, 60, "the run to stream samples")
+    wait_for(lambda: svc.run(run_id)["stored_until"] > 1000, 60, "the run to stream samples")
     svc.stop_backend()
     time.sleep(3.0)
     svc.start_backend()

@@ -122,3 +122,35 @@ def test_engine_backend_mode_bad_arguments_exit_2(tmp_path):
         proc = start_engine(args)
         out, err = proc.communicate(timeout=60)
         assert proc.returncode == 2 and len(err.strip().splitlines()) == 1 and word in err, err
+
+
+def test_engine_process_runs_a_job_on_the_emulator(fake_backend, emulator, tmp_path):
+    """As `qftlab serve` wires it: --rig virtual,emulator=network:127.0.0.1:PORT."""
+    fb = fake_backend
+    _, port = emulator(watchdog_ms=1000)
+    job = _job(4, 1.0)
+    job["spec"]["rig"] = "emulator"
+    fb.jobs.append(job)
+    token = tmp_path / "token"
+    token.write_text("tok")
+    proc = start_engine(["--backend", fb.url, "--token-file", str(token), "--poll-s", "0.1",
+                         "--rig", f"virtual,emulator=network:127.0.0.1:{port}+timeout_steps=400",
+                         "--work-dir", str(tmp_path / "work")])
+    try:
+        wait_line(proc, "engine registered as")
+        assert "completed" in wait_line(proc, "run 4", timeout=60)
+    finally:
+        assert stop_process(proc) == 0
+    fin = fb.finished[4]
+    assert fin["n_samples"] == 2001 and len(fb.rows()) == 2001
+    assert fin["telemetry"]["rig_kind"] == "network" and fin["telemetry"]["counters"]["sent"] == 2000
+    assert fb.started[4]["snapshot"]["rig"]["kind"] == "network"
+    assert fin["indices"]["J3"] == pytest.approx(_indices_virtual(job)["J3"], rel=0.05)
+
+
+def _indices_virtual(job):
+    from rt_engine.indices import compute_indices
+
+    spec = dict(job["spec"], rig="virtual")
+    prep = prepare_run(spec, VirtualRig())
+    return compute_indices(predict(prep.params, prep.ag), prep.reference, prep.params)

@@ -96,3 +96,23 @@ def test_the_documented_example_bytes():
     for data in (arm, step, ans):
         assert data[-4:].hex(" ").upper() in doc
     assert arm[16:24].hex(" ").upper() in doc and step[24:40].hex(" ").upper()[:23] in doc
+
+
+@given(st.binary(max_size=200))
+def test_random_bytes_never_crash_the_decoders(data):
+    for decode in (P.decode_measurement, P.decode_command):
+        try:
+            decode(data)
+        except P.ProtocolError as exc:
+            assert exc.kind in {"size", "magic", "version", "type", "crc", "nan"}
+
+
+@given(st.binary(min_size=P.MEASUREMENT_SIZE - 4, max_size=P.MEASUREMENT_SIZE - 4))
+def test_any_sealed_body_decodes_or_names_its_problem(body):
+    data = body + zlib.crc32(body).to_bytes(4, "little")
+    try:
+        m = P.decode_measurement(data)
+    except P.ProtocolError as exc:
+        assert exc.kind in {"magic", "version", "type", "nan"}
+    else:
+        assert math.isfinite(m.xp) and math.isfinite(m.f)

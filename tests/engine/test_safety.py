@@ -10,6 +10,7 @@ import pytest
 
 from rt_engine.channels import CHANNEL_INDEX, N_CHANNELS
 from rt_engine.engine import RunExecutor, RunState, prepare_run
+from rt_engine.rigs.base import RigTrip
 from rt_engine.rigs.network import NetworkRig
 from rt_engine.rigs.virtual import VirtualRig
 from rt_engine.safety import EnvelopeError, Limits, LimitsError, SafetyMonitor, envelope_peaks
@@ -150,3 +151,21 @@ def test_envelope_check_passes_a_run_within_limits_and_forces_realtime():
 def test_virtual_rig_runs_skip_the_envelope_check(rig):
     prep = prepare_run(dict(SPEC, limits={"stroke_m": 0.001}), rig)
     assert prep.envelope is None
+
+
+class FaultyRig(VirtualRig):
+    """A plugin rig that trips at step 50 before writing that step's row."""
+
+    def step(self, k, row):
+        if k == 50:
+            row[:] = 123.0   # garbage in the slot: must not become a sample
+            raise RigTrip("rig", "driver lost the DAQ")
+        super().step(k, row)
+
+
+def test_a_rig_trip_without_a_row_keeps_the_samples_before_it(baseline, tmp_path):
+    rig = FaultyRig()
+    res = RunExecutor(prepare_run(SPEC, rig), rig, tmp_path, write_csv=False).run()
+    assert res.state is RunState.ABORTED and res.trip.code == "rig" and res.trip.step == 49
+    assert res.n_samples == 50 and "driver lost the DAQ" in res.reason
+    np.testing.assert_array_equal(res.signals, baseline.signals[:50])

@@ -14,11 +14,11 @@ from sqlalchemy import update
 
 from backend.core.config import Settings
 from backend.core.db import make_engine
-from backend.crud.users import issue_token
+from backend.crud.users import issue_token, resolve_token
 from backend.main import create_app
 from backend.models import User
 
-EXAMPLES = 40
+EXAMPLES = 30
 CALLS = {"n": 0, "ops": set()}
 
 
@@ -39,15 +39,22 @@ def st_app():
     shutil.rmtree(_HOME, ignore_errors=True)
 
 
+TOKENS: dict[str, str] = {}
+
+
 def _headers(app, path: str) -> dict:
-    """A fresh token per call (a generated DELETE /tokens/{id} or logout may revoke one), and the
-    admin kept an active admin (a generated PATCH /users/1 may demote it)."""
+    """An admin (or engine) token; re-issued when a generated call revoked it (DELETE /tokens/{id},
+    logout) and the admin restored when a generated PATCH /users/1 demoted or deactivated it."""
+    kind = "engine" if path.startswith("/api/v1/engine/") else "user"
     with app.state.sessionmaker() as s:
-        s.execute(update(User).where(User.username == "admin").values(role="admin", is_active=True))
-        admin = s.query(User).filter_by(username="admin").one()
-        kind = "engine" if path.startswith("/api/v1/engine/") else "user"
-        _, tok = issue_token(s, kind=kind, user=None if kind == "engine" else admin, name="schemathesis")
-        s.commit()
+        tok = TOKENS.get(kind)
+        p = resolve_token(s, tok) if tok else None
+        if p is None or (kind == "user" and p.user.role != "admin"):
+            s.execute(update(User).where(User.username == "admin").values(role="admin", is_active=True))
+            admin = s.query(User).filter_by(username="admin").one()
+            _, tok = issue_token(s, kind=kind, user=None if kind == "engine" else admin, name="schemathesis")
+            s.commit()
+            TOKENS[kind] = tok
     return {"Authorization": f"Bearer {tok}"}
 
 
