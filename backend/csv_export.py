@@ -27,6 +27,7 @@ def parse_channels(spec: str | None) -> list[str]:
 
 SIG_DIGITS = 15      # significant digits written (float64 holds 15.95): relative error < 1e-14
 _PAD = 0
+_LUT4 = np.array([[ord(c) for c in f"{i:04d}"] for i in range(10000)], dtype=np.uint8)
 
 
 def _format_slow(a: np.ndarray) -> bytes:
@@ -63,17 +64,23 @@ def format_block(a: np.ndarray) -> bytes:
     e, m = e + over, np.where(over, m / 10.0, m)
     mi = m.astype(np.int64)
     N = x.size
+    # ASCII digits through a 4-digit lookup table (3 + 4 + 4 + 4 = 15 digits): 3 divisions
+    g0, rest = np.divmod(mi, 10**12)
+    rest = rest.astype(np.int64)
+    g1, rest = np.divmod(rest, 10**8)
+    g2, g3 = np.divmod(rest.astype(np.int32), 10**4)
     digits = np.empty((N, P), np.uint8)
-    for j in range(P - 1, -1, -1):
-        digits[:, j] = mi % 10
-        mi //= 10
+    digits[:, 0:3] = _LUT4[g0][:, 1:]
+    digits[:, 3:7] = _LUT4[g1]
+    digits[:, 7:11] = _LUT4[g2]
+    digits[:, 11:15] = _LUT4[g3]
     W = P + 8                                               # sign d . ddd e - eee sep
     buf = np.full((N, W), _PAD, np.uint8)
     buf[:, 0] = np.where(np.signbit(x) & ~zero, ord("-"), _PAD)
-    buf[:, 1] = digits[:, 0] + 48
+    buf[:, 1] = digits[:, 0]
     frac = digits[:, 1:]
-    trailing = np.logical_and.accumulate(frac[:, ::-1] == 0, axis=1)[:, ::-1]
-    buf[:, 3:P + 2] = np.where(trailing, _PAD, frac + 48)
+    trailing = np.logical_and.accumulate(frac[:, ::-1] == 48, axis=1)[:, ::-1]
+    buf[:, 3:P + 2] = np.where(trailing, _PAD, frac)
     buf[:, 2] = np.where(trailing[:, 0], _PAD, ord("."))
     ae = np.abs(e)
     has_e = e != 0

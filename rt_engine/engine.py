@@ -337,8 +337,12 @@ class RunExecutor:
                     self._trip("estop", self.estop_reason or "e-stop", k - 1)
                     break
                 if k - self.tail >= cap:
-                    self._trip("overflow", "sample buffer full: the spill file cannot keep up", k - 1)
-                    break
+                    if not paced:          # nothing to keep up with: wait for the writer
+                        while k - self.tail >= cap and not self._writer_done.is_set():
+                            sleep(0.001)
+                    else:
+                        self._trip("overflow", "sample buffer full: the spill file cannot keep up", k - 1)
+                        break
                 row = rows[k & mask]
                 try:
                     rig.step(k, row)

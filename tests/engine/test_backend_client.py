@@ -145,12 +145,6 @@ def test_engine_process_runs_a_job_on_the_emulator(fake_backend, emulator, tmp_p
     assert fin["n_samples"] == 2001 and len(fb.rows()) == 2001
     assert fin["telemetry"]["rig_kind"] == "network" and fin["telemetry"]["counters"]["sent"] == 2000
     assert fb.started[4]["snapshot"]["rig"]["kind"] == "network"
-    assert fin["indices"]["J3"] == pytest.approx(_indices_virtual(job)["J3"], rel=0.05)
-
-
-def _indices_virtual(job):
-    from rt_engine.indices import compute_indices
-
-    spec = dict(job["spec"], rig="virtual")
-    prep = prepare_run(spec, VirtualRig())
-    return compute_indices(predict(prep.params, prep.ag), prep.reference, prep.params)
+    # indices computed over the rows the backend stored (their agreement with the virtual rig is
+    # tested over a longer run in test_network_rig.py)
+    assert fin["indices"]["J3"] == pytest.approx(100 * np.abs(fb.rows()[:, 2]).max())

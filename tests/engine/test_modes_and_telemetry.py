@@ -119,3 +119,16 @@ def test_engine_runs_equal_qftlab_simulate(runs):
     np.testing.assert_array_equal(fast.signals, sim.signals)
     for key in ("J1", "J2", "J3", "J4", "J5", "J6"):
         assert fast.indices[key] == sim.indices[key], key
+
+
+def test_a_small_ring_loses_nothing_in_fast_mode(runs, tmp_path):
+    prep, fast = runs["fast"]
+    rig = VirtualRig()
+    res = RunExecutor(prep, rig, tmp_path, ring_rows=64, write_csv=False).run()
+    assert res.state is RunState.COMPLETED
+    np.testing.assert_array_equal(res.signals, fast.signals)
+
+
+def test_ring_size_is_checked(runs, tmp_path):
+    with pytest.raises(ValueError, match="ring_rows"):
+        RunExecutor(runs["fast"][0], VirtualRig(), tmp_path, ring_rows=100)

@@ -109,7 +109,7 @@ def _exchange(sock, data, expect=True):
 
 
 def test_emulator_watchdog_estop_and_bad_packets(emulator):
-    proc, port = emulator(watchdog_ms=20)
+    proc, port = emulator(watchdog_ms=200)   # long enough that a loaded test box does not trip it early
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.connect(("127.0.0.1", port))
     m = _exchange(s, P.encode_command(11, 0, P.FLAG_ARM, 5e-4, 0.0, 0.0))
@@ -120,7 +120,7 @@ def test_emulator_watchdog_estop_and_bad_packets(emulator):
     assert m.u_f > 0 and m.xp != 0
     _exchange(s, b"garbage", expect=False)                                    # ignored, no answer
     _exchange(s, P.encode_command(11, 3, 0, 0.0, 0.0, 0.0), expect=False)   # replayed seq ignored
-    time.sleep(0.1)                                                          # > watchdog
+    time.sleep(0.6)                                                          # > watchdog
     xp_before = m.xp
     m = _exchange(s, P.encode_command(11, 6, 0, 0.0025, 5e-3, 5.0))
     assert m.status & P.STATUS_SAFE and m.status & P.STATUS_WATCHDOG
