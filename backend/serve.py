@@ -23,6 +23,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--no-engine", action="store_true", help="do not start the engine and rig emulator")
     p.add_argument("--rig-port", type=int, default=0, help="rig emulator UDP port (default: a free one)")
     p.add_argument("--engine-name", default="local-engine", help="name of the child engine")
+    p.add_argument("--write-engine-token", action="store_true",
+                   help="with --no-engine: still write $QFTLAB_HOME/engine-token for engines started apart "
+                        "(docker-compose)")
     p.set_defaults(func=run)
 
 
@@ -92,7 +95,7 @@ def run(args) -> int:
                        f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}") from None
     port = args.port or _free_port()
     token_file = home / "engine-token"
-    if not args.no_engine:
+    if not args.no_engine or args.write_engine_token:
         ensure_engine_token(app.state.sessionmaker, token_file)
     server = uvicorn.Server(uvicorn.Config(app, host=args.host, port=port, log_level="warning",
                                            ws="websockets-sansio" if _has_sansio() else "auto"))

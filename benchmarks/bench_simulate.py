@@ -105,7 +105,7 @@ def main(argv=None) -> int:
     print(f"{'controller':<14}{'wall best ms':>13}{'median':>8}{'x real time':>13}{'cpu best ms':>13}"
           f"{'median':>8}{'x real time':>13}{'ns/step':>9}")
     runs = {}
-    worst = 0.0
+    worst = cworst = 0.0
     for c in ("uncontrolled", "passive-off", "passive-on", "clipped-qft", "model-qft"):
         p = SimulationParams(controller=c, dt=dt)
         wall, cpu = [], []
@@ -119,12 +119,16 @@ def main(argv=None) -> int:
             cpu.append(time.thread_time() - c0)
         best, med = min(wall[1:]), float(np.median(wall[1:]))
         cbest, cmed = min(cpu[1:]), float(np.median(cpu[1:]))
-        worst = max(worst, best)
+        worst, cworst = max(worst, best), max(cworst, cbest)
         runs[c] = out
         print(f"{c:<14}{best * 1e3:>13.1f}{med * 1e3:>8.1f}{n * dt / best:>13.0f}{cbest * 1e3:>13.1f}"
               f"{cmed * 1e3:>8.1f}{n * dt / cbest:>13.0f}{cbest / n * 1e9:>9.0f}")
-    print(f"target <= {TARGET_S * 1e3:.0f} ms (>= 1000x real time), slowest controller's best wall time "
-          f"{worst * 1e3:.1f} ms: {'met' if worst <= TARGET_S else 'NOT met'}; {_load()}")
+    verdict = {True: "met", False: "NOT met"}
+    print(f"target <= {TARGET_S * 1e3:.0f} ms (>= 1000x real time) for the slowest controller: "
+          f"CPU time (one core) {cworst * 1e3:.1f} ms {verdict[cworst <= TARGET_S]}, wall time "
+          f"{worst * 1e3:.1f} ms {verdict[worst <= TARGET_S]}; {_load()} on {os.cpu_count()} CPUs")
+    if worst > TARGET_S >= cworst:
+        print("  (wall > CPU time: the process waited for a CPU; see the load average vs the CPU count)")
 
     m = int(round(args.ivp_seconds / dt))
     print(f"\nsolve_ivp (RK45, rtol 1e-9, per step, voltage held) vs numba RK4, first {m * dt:g} s:")

@@ -280,6 +280,7 @@ class RunExecutor:
         self._writer_done = threading.Event()
         self.upload_errors = 0
         self.upload_gone = False
+        self.writer_error: str | None = None
         self.n_steps = prep.n_steps
         self.telemetry = StepTelemetry(prep.n_steps, round(prep.params.dt * 1e9), prep.mode == "realtime")
 
@@ -340,7 +341,7 @@ class RunExecutor:
                     if not paced:          # nothing to keep up with: wait for the writer
                         while k - self.tail >= cap and not self._writer_done.is_set():
                             sleep(0.001)
-                    else:
+                    if k - self.tail >= cap:
                         self._trip("overflow", "sample buffer full: the spill file cannot keep up", k - 1)
                         break
                 row = rows[k & mask]
@@ -390,11 +391,15 @@ class RunExecutor:
                 while self.tail < head:
                     a = self.tail & self._mask
                     b = min(head - self.tail, cap - a) + a
-                    os.write(fd, self._ring[a:b].tobytes())
+                    view = memoryview(self._ring[a:b].tobytes())
+                    while view:
+                        view = view[os.write(fd, view):]
                     self.tail += b - a
                 if done and self.tail >= self.head:
                     return
                 self._loop_done.wait(CHUNK_S)
+        except OSError as exc:   # disk full, I/O error: the ring fills and the loop trips
+            self.writer_error = f"spill file {self.spill_path}: {exc.strerror or exc}"
         finally:
             self._writer_done.set()
 
@@ -417,7 +422,12 @@ class RunExecutor:
                 self.uploaded = self.tail
                 return True
             stored = ans.get("stored_until")
-            self.uploaded = max(self.uploaded, int(stored) if isinstance(stored, int) else stop)
+            new = int(stored) if isinstance(stored, int) and not isinstance(stored, bool) else stop
+            if new <= self.uploaded:   # not taken, or the backend wants earlier rows again
+                self.uploaded = max(0, new)
+                self.upload_errors += 1
+                return False
+            self.uploaded = min(new, self.tail)
         return True
 
     def _sender(self, fd: int):
@@ -473,7 +483,9 @@ class RunExecutor:
             sys.setswitchinterval(switch)
             os.close(fd)
         try:
-            if self.error is not None:
+            if self.writer_error is not None:
+                state, reason = RunState.FAILED, self.writer_error
+            elif self.error is not None:
                 state, reason = RunState.FAILED, self.error
             elif self.trip is not None:
                 state, reason = RunState.ABORTED, f"{self.trip.reason} (step {self.trip.step})"

@@ -496,6 +496,9 @@ def _work(m: _Model) -> np.ndarray:
     return np.zeros(W_LW + max(1, int(m.IP[IP_NC])))
 
 
+_NO_ROWS = np.zeros((0, N_CHANNELS))
+
+
 def _check_ag(ag) -> np.ndarray:
     try:
         a = np.ascontiguousarray(ag, dtype=np.float64)
@@ -541,6 +544,8 @@ class Stepper:
         self.initial_row = np.zeros(N_CHANNELS)
         m = self._m
         _sample(self.S, 0, self.ag, m.Q, m.IP, m.bw, self.initial_row, self._work)
+        # zero steps: loads the compiled loop now (numba cache) rather than inside the first run()
+        run_steps(self.S, self.K, 0, self.ag, m.Q, m.IP, m.bw, _NO_ROWS, self._work)
 
     @property
     def k(self) -> int:

@@ -33,7 +33,8 @@ def wait_for(cond, timeout: float, what: str, interval: float = 0.1):
         if v:
             return v
         if time.monotonic() - t0 > timeout:
-            raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what() if callable(what) else what}")
+            raise AssertionError(f"timed out after {timeout:.0f} s waiting for "
+                                 f"{what() if callable(what) else what}")
         time.sleep(interval)
 
 
@@ -84,7 +85,8 @@ class Service:
                                 stderr=subprocess.STDOUT, text=True)
 
     def start_backend(self):
-        self.backend = self._spawn(["serve", "--no-engine", "--port", str(self.port), "--home", str(self.home)])
+        self.backend = self._spawn(["serve", "--no-engine", "--port", str(self.port), "--home",
+                                    str(self.home)])
         wait_line(self.backend, "qftlab serving on", 60)
 
     def stop_backend(self):

@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 import pytest
-from e2e_procs import PY, Service, output, wait_for
+from e2e_procs import ADMIN_PW, PY, Service, output, wait_for
 from websockets.sync.client import connect
 
 pytestmark = pytest.mark.slow
@@ -69,8 +69,9 @@ def test_queue_follow_download_and_match_simulate(service, tmp_path):
     np.testing.assert_allclose(np.diff(data[:, 0]), 5e-4, rtol=1e-9)
 
     sim_csv = tmp_path / "sim.csv"
-    out = subprocess.run(PY + ["simulate", "--record", "elcentro", "--scale", "0.4", "--controller",
-                               "clipped-qft", "--dt", "5e-4", "--duration", "4", "--json", "--csv", str(sim_csv)],
+    args = ["simulate", "--record", "elcentro", "--scale", "0.4", "--controller", "clipped-qft",
+            "--dt", "5e-4", "--duration", "4", "--json", "--csv", str(sim_csv)]
+    out = subprocess.run(PY + args,
                          capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert out.returncode == 0, out.stderr
     sim = json.loads(out.stdout)
@@ -79,6 +80,17 @@ def test_queue_follow_download_and_match_simulate(service, tmp_path):
         assert got[k] == pytest.approx(sim["indices"][k], rel=1e-9, abs=1e-12), k
     sim_data = np.loadtxt(sim_csv, delimiter=",", skiprows=1)
     np.testing.assert_allclose(data, sim_data, rtol=1e-9, atol=1e-12)
+    # the Python client sees the same
+    from qftlab.client import ApiError, Client
+
+    with Client(svc.url, username="admin", password=ADMIN_PW) as c:
+        assert c.wait(run_id, timeout=10)["state"] == "completed"
+        assert c.indices(run_id) == got
+        path = c.download_csv(run_id, tmp_path / "client.csv", channels=["t", "x1"])
+        np.testing.assert_array_equal(np.loadtxt(path, delimiter=",", skiprows=1), data[:, [0, 2]])
+        with pytest.raises(ApiError) as exc:
+            c.submit({"record": "atlantis"})
+        assert exc.value.status == 422 and "atlantis" in exc.value.detail
     # the Table-2 export has the run
     t2 = svc.http.get(f"/runs/indices.csv?ids={run_id}", headers=svc.headers).text.splitlines()
     assert t2[1].startswith(f"{run_id},elcentro,0.4,clipped-qft,completed,")

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from engine_helpers import start_engine, stop_process, wait_line
 
-from rt_engine.engine import predict, prepare_run
+from rt_engine.engine import RunExecutor, predict, prepare_run
 from rt_engine.engine_cli import execute_job
 from rt_engine.engine_client import BackendClient, BackendError, BackendUnavailable
 from rt_engine.model.ground_motion import load_record
@@ -148,3 +148,39 @@ def test_engine_process_runs_a_job_on_the_emulator(fake_backend, emulator, tmp_p
     # indices computed over the rows the backend stored (their agreement with the virtual rig is
     # tested over a longer run in test_network_rig.py)
     assert fin["indices"]["J3"] == pytest.approx(100 * np.abs(fb.rows()[:, 2]).max())
+
+
+class _StubUploader:
+    """Refuses the first chunk (stored_until = start), then stores everything."""
+
+    def __init__(self):
+        self.store, self.refused = {}, 0
+
+    def samples(self, start, data):
+        if not self.refused:
+            self.refused += 1
+            return {"abort": False, "stored_until": start}
+        self.store[start] = data
+        return {"abort": False, "stored_until": start + len(data) // (8 * 21)}
+
+
+def test_upload_follows_the_backends_stored_until(tmp_path):
+    import os
+
+    job = _job(5, 3.0)
+    sig = _expected(job)
+    prep = prepare_run(job["spec"], VirtualRig())
+    stub = _StubUploader()
+    ex = RunExecutor(prep, VirtualRig(), tmp_path, uploader=stub)
+    path = tmp_path / "rows.f64"
+    path.write_bytes(sig.astype("<f8").tobytes())
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        ex.tail = len(sig)
+        assert ex.upload_pending(fd) is False and ex.uploaded == 0 and ex.upload_errors == 1
+        assert ex.upload_pending(fd) is True and ex.uploaded == len(sig)
+    finally:
+        os.close(fd)
+    assert sorted(stub.store) == list(range(0, len(sig), 4000))
+    got = np.frombuffer(b"".join(stub.store[k] for k in sorted(stub.store)), "<f8").reshape(sig.shape)
+    np.testing.assert_array_equal(got, sig)

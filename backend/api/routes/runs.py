@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Literal
 
 import numpy as np
-from fastapi import APIRouter, Query, Request
+from fastapi import APIRouter, Query, Request, Response
 from fastapi.responses import StreamingResponse
 
 from backend.api.deps import MAX_ID, CurrentUser, HubDep, IdPath, OperatorDep, SessionDep
@@ -39,7 +39,9 @@ def read_runs(session: SessionDep, p: CurrentUser,
         raise Invalid(("query", "state"), f"unknown state(s) {bad}; known: {','.join(STATES)}")
     rows, count = list_runs(session, states=states, record=record, controller=controller, rig=rig,
                             experiment_id=experiment_id, skip=skip, limit=limit, order=order)
-    return RunsPublic(data=[RunPublic.model_validate(r) for r in rows], count=count)
+    body = RunsPublic(data=[RunPublic.model_validate(r) for r in rows], count=count)
+    # already validated: skip FastAPI's second pass over the response (the busiest read route)
+    return Response(body.model_dump_json(), media_type="application/json")
 
 
 def _ids(ids: str) -> list[int]:

@@ -56,6 +56,21 @@ def _window_from_db(app, run_id: int, dt: float, n_stored: int, rows: int) -> tu
     return first, d, data
 
 
+async def _until_disconnect(ws: WebSocket, q: asyncio.Queue) -> None:
+    """Wait for the client to go away, then wake the forwarding loop with an empty message."""
+    try:
+        while (await ws.receive()).get("type") != "websocket.disconnect":
+            pass
+    except (WebSocketDisconnect, RuntimeError):
+        pass
+    while True:
+        try:
+            q.put_nowait("")
+            return
+        except asyncio.QueueFull:
+            q.get_nowait()
+
+
 @router.websocket("/runs/{run_id}/live")
 async def live(ws: WebSocket, run_id: IdPath):
     await ws.accept()
@@ -89,28 +104,25 @@ async def live(ws: WebSocket, run_id: IdPath):
             await ws.send_text(json.dumps({"type": "end", "state": status["state"]}))
             await ws.close()
             return
-        receiver = asyncio.ensure_future(ws.receive())
-        while True:
-            getter = asyncio.ensure_future(q.get())
-            done, _ = await asyncio.wait({getter, receiver}, return_when=asyncio.FIRST_COMPLETED)
-            if receiver in done:
-                getter.cancel()
-                if receiver.result().get("type") == "websocket.disconnect":
+        # one task watches for the client going away; this loop only forwards messages
+        receiver = asyncio.ensure_future(_until_disconnect(ws, q))
+        try:
+            while True:
+                text = await q.get()
+                if not text:      # the client went away
                     return
-                receiver = asyncio.ensure_future(ws.receive())
-                continue
-            text = getter.result()
-            if sent_until >= 0 and text.startswith('{"type": "samples"'):
-                m = json.loads(text)
-                last = m["start"] + (len(m["data"]) - 1) * m["decimation"]
-                if last <= sent_until:
-                    continue   # already in the window sent at connect
-                sent_until = -1
-            await ws.send_text(text)
-            if text.startswith('{"type": "end"'):
-                receiver.cancel()
-                await ws.close()
-                return
+                if sent_until >= 0 and text.startswith('{"type": "samples"'):
+                    m = json.loads(text)
+                    last = m["start"] + (len(m["data"]) - 1) * m["decimation"]
+                    if last <= sent_until:
+                        continue   # already in the window sent at connect
+                    sent_until = -1
+                await ws.send_text(text)
+                if text.startswith('{"type": "end"'):
+                    await ws.close()
+                    return
+        finally:
+            receiver.cancel()
     except (WebSocketDisconnect, RuntimeError):
         return
     finally:

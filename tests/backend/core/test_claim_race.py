@@ -24,7 +24,8 @@ def _setup(app, n_runs: int, n_engines: int) -> list[int]:
         for k in range(n_engines):
             tok, _ = issue_token(s, kind="engine", name=f"e{k}")
             s.commit()
-            ids.append(crud.register(s, f"racer-{k}", [{"name": "virtual", "kind": "virtual", "hardware": False,
+            ids.append(crud.register(s, f"racer-{k}", [{"name": "virtual", "kind": "virtual",
+                                                        "hardware": False,
                                                          "limits": {}}], tok.id, "test").id)
         return ids
 

@@ -22,7 +22,8 @@ class Clock:
 
 def _age_db_heartbeat(app, rid, seconds):
     with app.state.sessionmaker() as s:
-        s.execute(update(Run).where(Run.id == rid).values(last_heartbeat=utcnow() - timedelta(seconds=seconds)))
+        old = utcnow() - timedelta(seconds=seconds)
+        s.execute(update(Run).where(Run.id == rid).values(last_heartbeat=old))
         s.commit()
 
 

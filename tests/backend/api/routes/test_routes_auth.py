@@ -84,7 +84,8 @@ def test_every_read_route_needs_a_token(client, app):
 
 
 def test_user_token_cannot_reach_engine_api(client, admin):
-    r = client.post("/api/v1/engine/register", headers=admin, json={"name": "x", "rigs": [{"name": "virtual"}]})
+    r = client.post("/api/v1/engine/register", headers=admin, json={"name": "x",
+                                                                    "rigs": [{"name": "virtual"}]})
     assert r.status_code == 403
 
 
@@ -101,7 +102,8 @@ def test_logout_revokes_the_token(client):
 
 def test_scoped_token_is_limited(client, admin):
     me = client.get("/api/v1/auth/me", headers=admin).json()
-    r = client.post(f"/api/v1/users/{me['id']}/tokens", headers=admin, json={"name": "ro", "scopes": ["read"]})
+    r = client.post(f"/api/v1/users/{me['id']}/tokens", headers=admin, json={"name": "ro",
+                                                                             "scopes": ["read"]})
     assert r.status_code == 201
     ro = auth(r.json()["token"])
     assert client.get("/api/v1/runs", headers=ro).status_code == 200

@@ -16,7 +16,8 @@ def preset_result():
 
 
 def test_evaluate_does_not_store(client, operator, preset_result):
-    r = client.post("/api/v1/designs/evaluate", headers=operator, json={"description": {"preset": "paper-clipped"}})
+    r = client.post("/api/v1/designs/evaluate", headers=operator,
+                    json={"description": {"preset": "paper-clipped"}})
     assert r.status_code == 200, r.text
     assert r.json()["frequencies_hz"] == preset_result["frequencies_hz"]
     assert r.json()["controller"]["gain"] == pytest.approx(paper.EQ39_GAIN)

@@ -40,7 +40,8 @@ def test_claim_only_for_the_engines_rigs(client, admin, operator, engine_id):
 
 def test_start_checks_channels(client, operator, engine_headers, engine_id):
     queue(client, operator)
-    rid = client.post("/api/v1/engine/claim", headers=engine_headers, json={"engine_id": engine_id}).json()["run_id"]
+    rid = client.post("/api/v1/engine/claim", headers=engine_headers,
+                      json={"engine_id": engine_id}).json()["run_id"]
     r = client.post(f"/api/v1/engine/runs/{rid}/start", headers=engine_headers,
                     json={"snapshot": {}, "n_steps": 10, "channels": ["t", "x1"]})
     assert r.status_code == 422 and r.json()["errors"][0]["loc"] == ["body", "channels"]
@@ -77,8 +78,10 @@ def test_finish_stores_indices_and_409_after(client, operator, engine_headers, e
     ind = {"J1": 0.8, "J2": 0.7, "J3": 1.2, "J4": 2.0, "J5": 0.01, "J6": 300.0}
     fin = {"state": "completed", "reason": None, "trip_step": None, "n_samples": 101, "indices": ind,
            "telemetry": {"deadline_misses": 0}}
-    assert client.post(f"/api/v1/engine/runs/{rid}/finish", headers=engine_headers, json=fin).status_code == 200
-    assert client.post(f"/api/v1/engine/runs/{rid}/finish", headers=engine_headers, json=fin).status_code == 409
+    assert client.post(f"/api/v1/engine/runs/{rid}/finish", headers=engine_headers,
+                       json=fin).status_code == 200
+    assert client.post(f"/api/v1/engine/runs/{rid}/finish", headers=engine_headers,
+                       json=fin).status_code == 409
     got = client.get(f"/api/v1/runs/{rid}/indices", headers=operator).json()
     assert got["state"] == "completed" and got["indices"]["J6"] == 300.0
     run = client.get(f"/api/v1/runs/{rid}", headers=operator).json()
@@ -98,7 +101,8 @@ def test_finish_with_missing_samples_says_so(client, operator, engine_headers, e
     rid = run_to_running(client, engine_headers, engine_id)
     send(client, engine_headers, rid, 0, 50)
     fin = {"state": "completed", "n_samples": 101}
-    assert client.post(f"/api/v1/engine/runs/{rid}/finish", headers=engine_headers, json=fin).status_code == 200
+    assert client.post(f"/api/v1/engine/runs/{rid}/finish", headers=engine_headers,
+                       json=fin).status_code == 200
     assert "50 of 101" in client.get(f"/api/v1/runs/{rid}", headers=operator).json()["reason"]
 
 
@@ -140,7 +144,8 @@ def test_heartbeat_loss_marks_failed_keeping_samples(client, app, operator, engi
     run = client.get(f"/api/v1/runs/{rid}", headers=operator).json()
     assert run["state"] == "failed" and run["reason"] == "engine heartbeat lost" and run["stored_until"] == 40
     # never re-queued; the engine, if it comes back, is told to stop
-    assert client.post("/api/v1/engine/claim", headers=engine_headers, json={"engine_id": engine_id}).status_code == 204
+    assert client.post("/api/v1/engine/claim", headers=engine_headers,
+                       json={"engine_id": engine_id}).status_code == 204
     assert send(client, engine_headers, rid, 40, 40)["abort"] is True
     assert len(client.get(f"/api/v1/runs/{rid}/signals.csv", headers=operator).text.strip().split("\n")) == 81
 

@@ -24,7 +24,8 @@ def test_one_spec_queues_one_run_with_the_full_spec(client, operator):
 
 def test_batch_is_records_times_controllers(client, operator):
     r = _post(client, operator, name="sweep", batch={"records": ["elcentro", "northridge"],
-                                                     "controllers": ["passive-off", "passive-on", "clipped-qft"]})
+                                                     "controllers": ["passive-off", "passive-on",
+                                                                     "clipped-qft"]})
     assert r.status_code == 201, r.text
     ids = r.json()["run_ids"]
     assert len(ids) == 6
@@ -74,7 +75,8 @@ def test_hardware_rig_needs_realtime(client, operator, engine_id):
 def test_controller_tf_normalised(client, operator):
     ids = queue(client, operator, controller_tf={"gain": 2.0, "zeros": [-1.0], "poles": [[-2, 3], [-2, -3]]})
     spec = client.get(f"/api/v1/runs/{ids[0]}", headers=operator).json()["spec"]
-    assert spec["controller_tf"] == {"gain": 2.0, "zeros": [[-1.0, 0.0]], "poles": [[-2.0, 3.0], [-2.0, -3.0]]}
+    assert spec["controller_tf"] == {"gain": 2.0, "zeros": [[-1.0, 0.0]], "poles": [[-2.0, 3.0], [-2.0,
+                                                                                                  -3.0]]}
 
 
 def test_non_json_body_is_422(client, operator):

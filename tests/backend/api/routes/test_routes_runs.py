@@ -56,8 +56,10 @@ def test_reorder_changes_claim_order(client, operator, engine_headers, engine_id
     assert r.status_code == 200 and r.json()["priority"] == 5
     order = client.get("/api/v1/runs?order=queue", headers=operator).json()["data"]
     assert [x["id"] for x in order] == [c, a, b]
-    got = [client.post("/api/v1/engine/claim", headers=engine_headers, json={"engine_id": engine_id}).json()["run_id"]
+    got = [client.post("/api/v1/engine/claim", headers=engine_headers,
+                       json={"engine_id": engine_id}).json()["run_id"]
            for _ in range(3)]
     assert got == [c, a, b]
     assert client.post(f"/api/v1/runs/{a}/reorder", headers=operator, json={"priority": 1}).status_code == 409
-    assert client.post(f"/api/v1/runs/{a}/reorder", headers=operator, json={"priority": 10**6}).status_code == 422
+    assert client.post(f"/api/v1/runs/{a}/reorder", headers=operator,
+                       json={"priority": 10**6}).status_code == 422

@@ -94,3 +94,16 @@ def test_cancel_of_a_queued_run_ends_its_viewers(client, viewer, operator):
         assert ws.receive_json()["state"] == "queued"
         client.post(f"/api/v1/runs/{rid}/cancel", headers=operator)
         assert _until(ws, "end")["state"] == "cancelled"
+
+
+def test_viewer_leaving_unsubscribes(client, app, viewer, operator):
+    import time
+
+    rid = queue(client, operator)[0]
+    with client.websocket_connect(f"/api/v1/runs/{rid}/live?token={_token(viewer)}") as ws:
+        assert ws.receive_json()["state"] == "queued"
+        assert app.state.hub.n_viewers(rid) == 1
+    t0 = time.monotonic()
+    while app.state.hub.n_viewers(rid):
+        assert time.monotonic() - t0 < 10, "the viewer's subscription was not removed"
+        time.sleep(0.02)

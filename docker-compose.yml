@@ -1,0 +1,60 @@
+# qftlab on Postgres: the backend (migrations, then the web server), one engine, one rig emulator.
+# Every service is built from the one Dockerfile and runs the same commands as the README.
+# First start: `docker compose logs backend` shows the admin password (printed once).
+services:
+  postgres:
+    image: postgres:15
+    environment:
+      POSTGRES_USER: qftlab
+      POSTGRES_PASSWORD: ${POSTGRES_PASSWORD:-qftlab-dev-only}
+      POSTGRES_DB: qftlab
+    volumes:
+      - pgdata:/var/lib/postgresql/data
+    healthcheck:
+      test: ["CMD-SHELL", "pg_isready -U qftlab -d qftlab"]
+      interval: 2s
+      timeout: 5s
+      retries: 30
+
+  backend:
+    build: .
+    environment:
+      DATABASE_URL: postgresql://qftlab:${POSTGRES_PASSWORD:-qftlab-dev-only}@postgres:5432/qftlab
+      QFTLAB_HOME: /var/qftlab
+      ENVIRONMENT: ${ENVIRONMENT:-dev}
+    command: ["sh", "-c", "alembic upgrade head && qftlab serve --no-engine --write-engine-token --host 0.0.0.0 --port 8000"]
+    ports:
+      - "8000:8000"
+    volumes:
+      - qftlab-home:/var/qftlab
+    depends_on:
+      postgres:
+        condition: service_healthy
+    healthcheck:
+      test: ["CMD", "python", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/api/v1/health')"]
+      interval: 2s
+      timeout: 5s
+      retries: 60
+
+  rig-emulator:
+    build: .
+    command: ["qftlab", "rig-emulator", "--host", "0.0.0.0", "--port", "9000"]
+
+  engine:
+    build: .
+    environment:
+      QFTLAB_HOME: /var/qftlab
+    command: ["qftlab", "engine", "--backend", "http://backend:8000", "--token-file", "/var/qftlab/engine-token",
+              "--name", "compose-engine", "--rig", "virtual,emulator=network:rig-emulator:9000",
+              "--work-dir", "/var/qftlab/engine"]
+    volumes:
+      - qftlab-home:/var/qftlab
+    depends_on:
+      backend:
+        condition: service_healthy
+      rig-emulator:
+        condition: service_started
+
+volumes:
+  pgdata:
+  qftlab-home:
