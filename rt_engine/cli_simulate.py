@@ -167,7 +167,8 @@ def _simulate(record, params, duration, progress, reference):
     from rt_engine.simulate import simulate
 
     try:
-        return simulate(record, params, duration=duration, progress=progress, reference=reference)
+        return simulate(record, params, duration=duration, progress=progress, reference=reference,
+                        clock=time.monotonic)
     except ValueError as exc:
         raise CliError(_argument_error(str(exc))) from None
 

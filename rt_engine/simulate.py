@@ -7,7 +7,6 @@ uncontrolled reference (same record, scale, dt and duration) computed once per p
 from __future__ import annotations
 
 import hashlib
-import time
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -44,8 +43,9 @@ class SimulationResult:
         The record's amplitude scale.
     dt : float
     steps : int
-    wall_s : float
-        Wall time of the stepping loop (excludes the reference run).
+    wall_s : float or None
+        Wall time of the stepping loop (excludes the reference run), measured with the injected
+        ``clock``; None without one (the pure library reads no clock itself).
     indices : dict
         ``compute_indices`` of the run against the uncontrolled reference.
     reference : dict or None
@@ -59,16 +59,18 @@ class SimulationResult:
     scale: float
     dt: float
     steps: int
-    wall_s: float
+    wall_s: float | None
     indices: dict
     reference: dict | None
 
 
-def _run(params: SimulationParams, ag: np.ndarray, progress: Callable[[float], None] | None):
+def _run(params: SimulationParams, ag: np.ndarray, progress: Callable[[float], None] | None,
+         clock: Callable[[], float] | None = None):
     st = Stepper(params, ag)
     out = np.empty((st.n_steps + 1, N_CHANNELS))
     out[0] = st.initial_row
-    t0 = time.monotonic()
+    now = clock if clock is not None else (lambda: 0.0)
+    t0 = now()
     k = 0
     while k < st.n_steps:
         n = min(CHUNK_STEPS, st.n_steps - k)
@@ -76,7 +78,7 @@ def _run(params: SimulationParams, ag: np.ndarray, progress: Callable[[float], N
         k += n
         if progress is not None:
             progress(k / st.n_steps)
-    return out, time.monotonic() - t0
+    return out, (now() - t0) if clock is not None else None
 
 
 def clear_reference_cache() -> None:
@@ -101,7 +103,8 @@ def _reference(record, ag: np.ndarray, params: SimulationParams, duration) -> di
 
 
 def simulate(record, params: SimulationParams | None = None, duration: float | None = None,
-             progress: Callable[[float], None] | None = None, reference: bool = True) -> SimulationResult:
+             progress: Callable[[float], None] | None = None, reference: bool = True,
+             clock: Callable[[], float] | None = None) -> SimulationResult:
     """Simulate one virtual RTHT run of a ground-motion record.
 
     Parameters
@@ -116,6 +119,8 @@ def simulate(record, params: SimulationParams | None = None, duration: float | N
         Called with the completed fraction (0..1] after every chunk of :data:`CHUNK_STEPS` steps.
     reference : bool
         Compute (or take from the cache) the uncontrolled reference for J1/J2.
+    clock : callable, optional
+        A monotonic clock in seconds (e.g. ``time.monotonic``) to time the stepping loop.
 
     Returns
     -------
@@ -131,7 +136,7 @@ def simulate(record, params: SimulationParams | None = None, duration: float | N
     ag = np.ascontiguousarray(record.resample(params.dt, duration), dtype=np.float64)
     if ag.size < 2:
         raise SimulateError(f"duration: {duration!r} s is shorter than one step of {params.dt:g} s")
-    signals, wall = _run(params, ag, progress)
+    signals, wall = _run(params, ag, progress, clock)
     want_ref = reference or params.controller == "uncontrolled"
     ref = _reference(record, ag, params, duration) if want_ref else None
     ref_vals = None if ref is None else {k: ref[k] for k in ("uncontrolled_peak_acc", "uncontrolled_rms_acc")}

@@ -19,7 +19,8 @@ PURE = ["rt_engine/model", "rt_engine/control", "rt_engine/qft", "rt_engine/hybr
 ALLOWED_THIRD_PARTY = {"numpy", "scipy", "control", "numba"}
 ALLOWED_STDLIB = {"__future__", "dataclasses", "math", "cmath", "typing", "functools", "itertools",
                   "collections", "enum", "copy", "warnings", "numbers", "abc", "re", "json",
-                  "importlib", "operator", "types", "hashlib", "textwrap", "string", "bisect"}
+                  "importlib", "operator", "types", "hashlib", "textwrap", "string", "bisect",
+                  "ast"}  # ast: the QFT plant parser evaluates coefficient expressions safely
 FORBIDDEN = {"time", "socket", "fastapi", "starlette", "sqlalchemy", "alembic", "httpx", "requests",
              "websockets", "uvicorn", "plotly", "threading", "asyncio", "subprocess", "psycopg"}
 # The only module allowed to touch files: the ground-motion loader's thin load_record wrapper.

@@ -55,6 +55,30 @@ export class RingBuffer {
     return out;
   }
 
+  /** Value of channel index `c` at logical row `i` (0 = oldest held row); no copy. */
+  get(c, i) {
+    return this.cols[c][(this.head - this.length + this.capacity + i) % this.capacity];
+  }
+
+  /** Global row number (0 = first row ever pushed) of logical row 0. */
+  get first() {
+    return this.total - this.length;
+  }
+
+  /** Logical index of the first held row whose channel `name` is >= v (channel non-decreasing). */
+  lowerBound(name, v) {
+    const c = this.index[name];
+    if (c === undefined) throw new RangeError(`channel: unknown name ${JSON.stringify(name)}`);
+    let lo = 0;
+    let hi = this.length;
+    while (lo < hi) {
+      const mid = (lo + hi) >> 1;
+      if (this.get(c, mid) < v) lo = mid + 1;
+      else hi = mid;
+    }
+    return lo;
+  }
+
   /** Columns restricted to rows whose time (channel `tName`) is >= tMin. */
   window(names, seconds, tName = "t") {
     const t = this.column(tName);

@@ -3,15 +3,16 @@
 
 import { h } from "./dom.js";
 import { decimateMinMax, stride } from "./ringbuffer.js";
-import { COLORS, axisTitle, display, label, layout, plot } from "./plots.js";
+import { decimateRows, fitRange, strideRows, strokeTraces, windowStart } from "./liveview.js";
+import { COLORS, CONFIG, axisTitle, display, label, layout, plot } from "./plots.js";
 
 export const PANELS = [
   { id: "ground", title: "Ground acceleration (scaled record)", x: "t", y: [["ag"]], yTitle: axisTitle("ag", "ag") },
   { id: "disp", title: "Floor displacements relative to the ground", x: "t", y: [["x1"], ["x2"], ["x3"]], yTitle: axisTitle("displacement", "x1") },
   { id: "acc", title: "Floor absolute accelerations", x: "t", y: [["a1"], ["a2"], ["a3"]], yTitle: axisTitle("acceleration", "a1") },
   { id: "damper", title: "Damper force and voltage", x: "t", y: [["f_d"], ["f_des"], ["v_cmd", "y2"], ["u_f", "y2"]], yTitle: axisTitle("force", "f_d"), y2Title: "voltage [V]" },
-  { id: "hystx", title: "Hysteresis: damper force vs piston displacement", x: "xp", y: [["f_d"]], xy: true, yTitle: axisTitle("force f_d", "f_d") },
-  { id: "hystv", title: "Hysteresis: damper force vs piston velocity", x: "vp", y: [["f_d"]], xy: true, yTitle: axisTitle("force f_d", "f_d") },
+  { id: "hystx", title: "Hysteresis: damper force vs piston displacement", x: "xp", xTitle: "piston displacement xp [mm]", y: [["f_d"]], xy: true, yTitle: axisTitle("force f_d", "f_d") },
+  { id: "hystv", title: "Hysteresis: damper force vs piston velocity", x: "vp", xTitle: "piston velocity vp [mm/s]", y: [["f_d"]], xy: true, yTitle: axisTitle("force f_d", "f_d") },
   { id: "track", title: "Actuator tracking (piston displacement)", x: "t", y: [["xp_des"], ["xp_cmd"], ["xp"], ["err", "y2"]], yTitle: axisTitle("piston displacement", "xp"), y2Title: axisTitle("tracking error", "err") },
 ];
 
@@ -49,15 +50,14 @@ export class SignalPlots {
     this.divs = {};
     for (const p of this.panels) {
       const d = h("div", { class: "plot", id: `plot-${p.id}`, role: "img", "aria-label": p.title });
-      this.grid.append(d);
+      this.grid.append(h("div", { class: "plot-wrap" }, d));
       this.divs[p.id] = d;
     }
     this.onZoom = opts.onZoom;
     this.drawn = false;
     this.redraws = 0;
-    // panels scrolled out of view are skipped by extend() and caught up when they return
+    // panels scrolled out of view are redrawn at a lower rate in live mode
     this.visible = new Set(this.panels.map((p) => p.id));
-    this.stale = new Set();
     if (opts.onlyVisible && typeof IntersectionObserver !== "undefined") {
       this.observer = new IntersectionObserver((entries) => {
         for (const e of entries) {
@@ -72,7 +72,7 @@ export class SignalPlots {
 
   layoutFor(p) {
     const xName = p.x;
-    const xTitle = xName === "t" ? "time [s]" : axisTitle(label(xName), xName);
+    const xTitle = p.xTitle || (xName === "t" ? "time [s]" : axisTitle(label(xName), xName));
     const extra = {};
     if (p.y2Title) extra.yaxis2 = { title: { text: p.y2Title }, overlaying: "y", side: "right", zeroline: false, automargin: true };
     return layout(p.title, xTitle, p.yTitle, extra);
@@ -96,9 +96,9 @@ export class SignalPlots {
 
   /** Full redraw (Plotly.react) from columns, decimated to maxPoints per trace. */
   setData(cols, only = null) {
+    if (this.live && !only) this.stopLive();
     for (const p of this.panels) {
       if (only && !only.has(p.id)) continue;
-      this.stale.delete(p.id);
       const xRaw = column(cols, p.x);
       const traces = p.y.map(([name], i) => {
         const yRaw = column(cols, name);
@@ -115,34 +115,168 @@ export class SignalPlots {
     this.redraws++;
   }
 
-  /** Append new rows (columns) to every trace, keeping at most maxPoints (Plotly.extendTraces). */
-  extend(cols, maxPoints) {
-    if (!this.drawn) {
-      this.setData(cols);
-      return;
-    }
+  // ---- live mode: Plotly draws axes/legend only, the traces are stroked on a canvas ----
+
+  /**
+   * Switch every panel to live drawing: empty Plotly traces (legend, axes with ranges we set),
+   * no hover, and a canvas over each plot area. drawLive() then strokes the data every frame.
+   */
+  startLive() {
+    this.live = {};
+    this.liveFrame = 0;
     for (const p of this.panels) {
-      if (!this.visible.has(p.id) || this.stale.has(p.id)) {
-        this.stale.add(p.id);
-        continue;
+      const d = this.divs[p.id];
+      const lay = this.layoutFor(p);
+      lay.hovermode = false;
+      lay.dragmode = false;
+      lay.uirevision = "live";
+      lay.xaxis = { ...lay.xaxis, autorange: false, range: p.xy ? [-1, 1] : [0, 10] };
+      lay.yaxis = { ...lay.yaxis, autorange: false, range: [-1, 1] };
+      if (lay.yaxis2) lay.yaxis2 = { ...lay.yaxis2, autorange: false, range: [-1, 1] };
+      // one off-range point per trace: Plotly leaves traces without data out of the legend
+      const traces = p.y.map((_, i) => ({ ...this.traceFor(p, i, [null], [null]), hoverinfo: "skip", hovertemplate: undefined }));
+      const canvas = h("canvas", { class: "live-canvas", "aria-hidden": "true" });
+      d.parentElement.append(canvas);
+      const ps = { canvas, ctx: canvas.getContext("2d"), ranges: { x: lay.xaxis.range, y: lay.yaxis.range, y2: lay.yaxis2 ? lay.yaxis2.range : null },
+        geom: null, points: 0, frames: 0 };
+      this.live[p.id] = ps;
+      Plotly.react(d, traces, lay, { ...CONFIG, displayModeBar: false });
+      this.syncGeom(p.id);
+      if (typeof ResizeObserver !== "undefined") {
+        ps.resize = new ResizeObserver(() => { ps.geom = null; });
+        ps.resize.observe(d);
       }
-      const xRaw = scaleArr(column(cols, p.x), p.x);
-      if (!xRaw.length) continue;
-      const xs = [];
-      const ys = [];
-      p.y.forEach(([name]) => {
-        xs.push(xRaw);
-        ys.push(scaleArr(column(cols, name), name));
-      });
-      Plotly.extendTraces(this.divs[p.id], { x: xs, y: ys }, p.y.map((_, i) => i), maxPoints);
     }
-    this.redraws++;
+    this.drawn = false;
   }
 
-  /** Number of points currently drawn in a panel's first trace (tests read it). */
+  /** Place the canvas exactly over the Plotly plot area (after a draw or resize). */
+  syncGeom(id) {
+    const d = this.divs[id];
+    const ps = this.live[id];
+    const fl = d._fullLayout;
+    if (!fl || !fl._size) return false;
+    const { l, t, w, h: hh } = fl._size;
+    const dpr = window.devicePixelRatio || 1;
+    const c = ps.canvas;
+    c.style.left = `${d.offsetLeft + d.clientLeft + l}px`;
+    c.style.top = `${d.offsetTop + d.clientTop + t}px`;
+    c.style.width = `${w}px`;
+    c.style.height = `${hh}px`;
+    if (c.width !== Math.round(w * dpr) || c.height !== Math.round(hh * dpr)) {
+      c.width = Math.round(w * dpr);
+      c.height = Math.round(hh * dpr);
+    }
+    ps.geom = { w, h: hh, dpr };
+    return true;
+  }
+
+  /**
+   * Draw the rows of a RingBuffer on every live panel. view = {mode: "window"|"full", windowSec,
+   * duration (s, or null)}. Off-screen panels are drawn every 8th frame only. Returns the number
+   * of panels drawn and how many were due (all due panels drawn = one full frame).
+   */
+  drawLive(buf, view) {
+    if (!this.live || !buf || !buf.length) return { drawn: 0, due: 0 };
+    this.liveFrame++;
+    const ic = buf.index;
+    const it = ic.t;
+    const tEnd = buf.get(it, buf.length - 1);
+    const full = view.mode === "full";
+    const W = full ? Infinity : view.windowSec;
+    let drawn = 0;
+    let due = 0;
+    for (const p of this.panels) {
+      const ps = this.live[p.id];
+      if (!this.visible.has(p.id) && this.liveFrame % 8 !== 0) continue;
+      due++;
+      const d = this.divs[p.id];
+      if (!ps.geom && !this.syncGeom(p.id)) continue;
+      const { w, h: hh, dpr } = ps.geom;
+      const xc = ic[p.x];
+      const [fx] = display(p.x);
+      const shown = p.y.map(([name], i) => ({ name, i, axis: p.y[i][1] || "y", c: ic[name] }))
+        .filter((tr) => tr.c !== undefined && (!d.data || !d.data[tr.i] || d.data[tr.i].visible === undefined || d.data[tr.i].visible === true));
+      const relayout = {};
+      let series;
+      if (!p.xy) {
+        const x0 = full ? 0 : windowStart(tEnd, W);
+        const x1 = full ? Math.max(view.duration || 0, tEnd, 1) : x0 + W;
+        const from = full ? 0 : buf.lowerBound("t", x0);
+        const dec = decimateRows(buf, xc, shown.map((tr) => tr.c), from, buf.length, Math.max(50, Math.round(w)));
+        series = shown.map((tr, j) => ({ ...tr, x: dec.x[j], y: dec.y[j], n: dec.n[j], lo: dec.lo[j], hi: dec.hi[j] }));
+        if (ps.ranges.x[0] !== x0 || ps.ranges.x[1] !== x1) {
+          ps.ranges.x = [x0, x1];
+          relayout["xaxis.range"] = ps.ranges.x;
+        }
+      } else {
+        const from = full ? 0 : buf.lowerBound("t", tEnd - W);
+        series = shown.map((tr) => {
+          const s = strideRows(buf, xc, tr.c, from, buf.length, 2000);
+          return { ...tr, x: s.x, y: s.y, n: s.n, lo: s.ylo, hi: s.yhi, xlo: s.xlo, xhi: s.xhi };
+        });
+        if (series.length) {
+          const xlo = Math.min(...series.map((s) => s.xlo)) * fx;
+          const xhi = Math.max(...series.map((s) => s.xhi)) * fx;
+          const nx = fitRange(ps.ranges.x, Math.min(xlo, xhi), Math.max(xlo, xhi));
+          if (nx !== ps.ranges.x) {
+            ps.ranges.x = nx;
+            relayout["xaxis.range"] = nx;
+          }
+        }
+      }
+      for (const axis of ["y", "y2"]) {
+        const on = series.filter((s) => s.axis === axis && s.n > 0);
+        if (!on.length) continue;
+        const f = display(on[0].name)[0];
+        const lo = Math.min(...on.map((s) => s.lo * f));
+        const hi = Math.max(...on.map((s) => s.hi * f));
+        const key = axis === "y" ? "y" : "y2";
+        const nr = fitRange(ps.ranges[key], Math.min(lo, hi), Math.max(lo, hi));
+        if (nr !== ps.ranges[key]) {
+          ps.ranges[key] = nr;
+          relayout[`${axis === "y" ? "yaxis" : "yaxis2"}.range`] = nr;
+        }
+      }
+      if (Object.keys(relayout).length) {
+        Plotly.relayout(d, relayout);
+        this.syncGeom(p.id);
+      }
+      const ctx = ps.ctx;
+      ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
+      ctx.clearRect(0, 0, w, hh);
+      ps.points = strokeTraces(ctx, w, hh, series.map((s) => {
+        const tr = d.data && d.data[s.i];
+        return { x: s.x, y: s.y, n: s.n, fx, fy: display(s.name)[0], xr: ps.ranges.x, yr: ps.ranges[s.axis === "y2" ? "y2" : "y"] || [-1, 1],
+          color: tr ? tr.line.color : COLORS[s.i % COLORS.length], width: tr ? tr.line.width : 1.2, dash: s.axis === "y2" ? [2, 3] : [] };
+      }));
+      ps.pointsPerTrace = series.length ? Math.min(...series.map((s) => s.n)) : 0;
+      ps.frames++;
+      drawn++;
+    }
+    return { drawn, due };
+  }
+
+  /** Leave live mode: remove the canvases (setData then draws real, hoverable Plotly traces). */
+  stopLive() {
+    if (!this.live) return;
+    for (const ps of Object.values(this.live)) {
+      if (ps.resize) ps.resize.disconnect();
+      ps.canvas.remove();
+    }
+    this.live = null;
+  }
+
+  /** Points currently drawn in a panel's first trace (tests read it), live canvas or Plotly. */
   points(id) {
+    if (this.live && this.live[id]) return this.live[id].pointsPerTrace || 0;
     const d = this.divs[id];
     return d && d.data && d.data[0] ? d.data[0].x.length : 0;
+  }
+
+  /** Canvas frames drawn per panel since live mode started. */
+  panelFrames() {
+    return this.live ? Object.fromEntries(Object.entries(this.live).map(([k, v]) => [k, v.frames])) : {};
   }
 
   hookZoom(p) {
@@ -155,13 +289,8 @@ export class SignalPlots {
     });
   }
 
-  /** Panels that missed updates while out of view and are visible again. */
-  catchUp() {
-    const ids = [...this.stale].filter((id) => this.visible.has(id));
-    return ids.length ? new Set(ids) : null;
-  }
-
   destroy() {
+    this.stopLive();
     if (this.observer) this.observer.disconnect();
     for (const d of Object.values(this.divs)) Plotly.purge(d);
     this.grid.remove();

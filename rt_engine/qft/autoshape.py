@@ -14,8 +14,6 @@ Nelder–Mead polish follows, then the independent re-check (:func:`recheck_cont
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 from scipy.optimize import differential_evolution, minimize
 
@@ -101,7 +99,8 @@ def recheck_controller(ev, G: Zpk) -> dict:
     }
 
 
-def autoshape(ev, options: dict | None = None, seed_controller: Zpk | None = None) -> dict:
+def autoshape(ev, options: dict | None = None, seed_controller: Zpk | None = None,
+              clock=None) -> dict:
     """Find a controller satisfying every spec and robust stability with minimal HF gain.
 
     Parameters
@@ -141,7 +140,10 @@ def autoshape(ev, options: dict | None = None, seed_controller: Zpk | None = Non
     if not ev.polys:
         raise DesignError("auto: needs a polynomial plant (not FRD) for the stability check")
 
-    t0 = time.monotonic()
+    # The pure library reads no clock: the caller injects one (e.g. the monotonic clock) to enforce
+    # time_limit_s; without it only maxiter bounds the search and elapsed_s is None.
+    now = clock if clock is not None else (lambda: 0.0)
+    t0 = now()
     zero = Zpk(0.0)
     check0 = recheck_controller(ev, zero)
     if check0["ok"] and check0["robustly_stable"]:
@@ -149,7 +151,7 @@ def autoshape(ev, options: dict | None = None, seed_controller: Zpk | None = Non
             "controller": zero.to_json(), "controller_zpk": zero, "structure": st, "hf_gain": 0.0,
             "hf_gain_db": None, "seed_hf_gain": seed_controller.hf_gain(10 * float(ev.omegas.max()))
             if seed_controller is not None else None, "gain_at_search_floor": True, "trivial": True,
-            "recheck": check0, "elapsed_s": time.monotonic() - t0, "evaluations": 1,
+            "recheck": check0, "elapsed_s": now() - t0 if clock else None, "evaluations": 1,
             "message": "the specs are met without feedback (every template plant is stable and G = 0 "
                        "meets every spec): the least-HF-gain controller is G = 0",
         }
@@ -209,19 +211,19 @@ def autoshape(ev, options: dict | None = None, seed_controller: Zpk | None = Non
     deadline = t0 + float(tlim)
 
     def stop(*_args, **_kw):
-        return time.monotonic() > deadline
+        return clock is not None and now() > deadline
 
     res = differential_evolution(cost, bounds, seed=seed, maxiter=maxiter, popsize=popsize, init=init,
                                  tol=1e-6, polish=False, callback=stop, updating="deferred")
     x = res.x
-    if time.monotonic() < deadline:
+    if clock is None or now() < deadline:
         loc = minimize(cost, x, method="Nelder-Mead",
                        options={"maxfev": 400, "xatol": 1e-4, "fatol": 1e-6})
         if loc.fun <= res.fun and all(lo <= v <= hi for v, (lo, hi) in zip(loc.x, bounds, strict=True)):
             x = loc.x
     G = _decode(x, st, sign)
     check = recheck_controller(ev, G)
-    elapsed = time.monotonic() - t0
+    elapsed = now() - t0 if clock else None
     hf = G.hf_gain(omega_hf)
     seed_hf = seed_controller.hf_gain(omega_hf) if seed_controller is not None else None
     at_floor = x[0] <= bounds[0][0] + 1e-3

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import sys
+import time
 from pathlib import Path
 
 __all__ = ["add_parser", "run"]
@@ -96,7 +97,7 @@ def run(args) -> int:
     if getattr(args, "auto_prefilter", False):
         desc["auto_prefilter"] = desc.get("auto_prefilter") or True
     try:
-        res = evaluate_design(desc)
+        res = evaluate_design(desc, clock=time.monotonic)
     except DesignError as exc:
         raise CliError(str(exc)) from None
     if args.plot:

@@ -249,7 +249,7 @@ def evaluator_for(design: Design) -> Evaluator:
     return ev
 
 
-def evaluate_design(description: Mapping) -> dict:
+def evaluate_design(description: Mapping, clock=None) -> dict:
     """Evaluate a design description: JSON in, JSON out.
 
     Parameters
@@ -259,6 +259,9 @@ def evaluate_design(description: Mapping) -> dict:
         the automatic loop shaper replaces the controller (the given one seeds it); ``"edits"``
         are applied in order to the controller first; ``"auto_prefilter"`` designs the prefilter
         for the tracking specs (after auto shaping, if any).
+    clock : callable, optional
+        A monotonic clock (seconds) injected by the caller, e.g. ``time.monotonic``; it enforces
+        the searches' ``time_limit_s`` and times them. The library itself reads no clock.
 
     Returns
     -------
@@ -279,12 +282,12 @@ def evaluate_design(description: Mapping) -> dict:
     if design.auto is not None:
         from rt_engine.qft.autoshape import autoshape
 
-        auto_report = autoshape(ev, design.auto, seed_controller=controller)
+        auto_report = autoshape(ev, design.auto, seed_controller=controller, clock=clock)
         controller = auto_report["controller_zpk"]
     pf_report = None
     if design.auto_prefilter is not None:
         from rt_engine.qft.prefilter import design_prefilter
 
-        pf_report = design_prefilter(ev, controller, design.auto_prefilter)
+        pf_report = design_prefilter(ev, controller, design.auto_prefilter, clock=clock)
         design.prefilter = pf_report["prefilter_zpk"]
     return build_result(design, ev, controller, auto_report, pf_report)

@@ -17,8 +17,6 @@ design frequencies and dense grid, evaluated directly from the plant responses.
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 from scipy.optimize import differential_evolution
 
@@ -119,7 +117,7 @@ def _int(opts, key, default, lo, hi):
     return v
 
 
-def design_prefilter(ev, G: Zpk, options: dict | None = None) -> dict:
+def design_prefilter(ev, G: Zpk, options: dict | None = None, clock=None) -> dict:
     """Find a prefilter F (gain, up to ``n_poles`` real poles, ``n_zeros`` zeros) inside the tracking band.
 
     Parameters
@@ -148,7 +146,9 @@ def design_prefilter(ev, G: Zpk, options: dict | None = None) -> dict:
     tlim = opts.get("time_limit_s", 4.0)
     if isinstance(tlim, bool) or not isinstance(tlim, int | float) or not 0 < tlim <= 600:
         raise DesignError("auto_prefilter.time_limit_s: must be in (0, 600]")
-    t0 = time.monotonic()
+    # injected clock (see autoshape): without one only maxiter bounds the search
+    now = clock if clock is not None else (lambda: 0.0)
+    t0 = now()
     omega, lo, hi = tracking_band(ev, G)
     feasible = bool(np.all(lo <= hi))
     llo, lhi = np.log10(lo), np.log10(hi)
@@ -170,17 +170,18 @@ def design_prefilter(ev, G: Zpk, options: dict | None = None) -> dict:
         bounds = [(g0 - 3, g0 + 3)] + [lwr] * (n_p + n_z)
         res = differential_evolution(cost, bounds, seed=seed, maxiter=maxiter, popsize=15, tol=1e-12,
                                      polish=True, vectorized=True, updating="deferred",
-                                     callback=lambda *a, **k: time.monotonic() - t0 > tlim)
+                                     callback=lambda *a, **k: clock is not None and now() - t0 > tlim)
         F = _zpk(res.x, n_p, n_z)
         check = recheck_prefilter(ev, G, F)
         cand = (not check["ok"], -check["margin_db"], F, (n_p, n_z), check)
         if best is None or cand[:2] < best[:2]:
             best = cand
-        if check["ok"] or time.monotonic() - t0 > tlim:
+        if check["ok"] or (clock is not None and now() - t0 > tlim):
             break
     _, _, F, (n_p, n_z), check = best
     msg = "re-check passed" if check["ok"] else (
         "no prefilter found that passes the re-check" +
         ("" if feasible else " (the controller does not meet the tracking spread bound everywhere)"))
     return {"prefilter": F.to_json(), "prefilter_zpk": F, "structure": {"n_poles": n_p, "n_zeros": n_z},
-            "band_feasible": feasible, "recheck": check, "elapsed_s": time.monotonic() - t0, "message": msg}
+            "band_feasible": feasible, "recheck": check,
+            "elapsed_s": now() - t0 if clock else None, "message": msg}

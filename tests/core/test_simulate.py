@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 
 import numpy as np
 import pytest
@@ -55,7 +56,8 @@ def test_qft_laws_reduce_first_floor_drift(records, record, controller):
 
 
 def test_result_shape_and_fields(records):
-    res = simulate(records["elcentro"], SimulationParams(controller="model-qft"), duration=2.0)
+    res = simulate(records["elcentro"], SimulationParams(controller="model-qft"), duration=2.0,
+                   clock=time.monotonic)
     assert res.signals.shape == (4001, N_CHANNELS) and res.steps == 4000 and res.dt == 5e-4
     assert res.record_name == "elcentro" and res.scale == 0.4 and res.wall_s > 0
     assert res.indices["uncontrolled_peak_acc"] == pytest.approx(res.reference["uncontrolled_peak_acc"])

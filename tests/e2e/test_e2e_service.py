@@ -56,7 +56,9 @@ def test_queue_follow_download_and_match_simulate(service, tmp_path):
                 break
     kinds = [m["type"] for m in msgs]
     assert kinds[0] == "status" and kinds[-1] == "end"
-    assert msgs[-1]["state"] == "completed", (svc.run(run_id), output(svc.engine)[-3000:])
+    run = svc.run(run_id)
+    assert msgs[-1]["state"] == "completed", (run["state"], run["reason"], output(svc.engine)[-3000:],
+                                              output(svc.backend)[-3000:])
     samples = [m for m in msgs if m["type"] == "samples"]
     assert samples and all(m["decimation"] == 10 for m in samples)
     shown = sorted({m["start"] + i * m["decimation"] for m in samples for i in range(len(m["data"]))})

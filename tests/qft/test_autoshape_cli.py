@@ -3,6 +3,7 @@
 import json
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -27,7 +28,7 @@ def test_autoshape_finds_a_controller_that_passes_the_recheck():
     d = parse_description(FEEDBACK_NEEDED)
     ev = evaluator_for(d)
     assert recheck_controller(ev, d.controller)["ok"] is False     # the seed does not meet the specs
-    rep = autoshape(ev, {"time_limit_s": 4, "seed": 1}, seed_controller=d.controller)
+    rep = autoshape(ev, {"time_limit_s": 4, "seed": 1}, seed_controller=d.controller, clock=time.monotonic)
     assert rep["recheck"]["ok"] and not rep["trivial"]
     assert rep["elapsed_s"] < 8
     G = rep["controller_zpk"]
@@ -38,7 +39,7 @@ def test_autoshape_finds_a_controller_that_passes_the_recheck():
 
 @pytest.mark.parametrize("preset", ["paper-clipped", "paper-model"])
 def test_autoshape_presets_hf_gain_no_higher_than_paper(preset):
-    r = evaluate_design({"preset": preset, "auto": True})
+    r = evaluate_design({"preset": preset, "auto": True}, clock=time.monotonic)
     a = r["auto"]
     assert a["recheck"]["ok"] and a["elapsed_s"] < 5
     assert a["hf_gain"] <= a["seed_hf_gain"]

@@ -14,6 +14,9 @@ export const title = "QFT designer";
 const PRESETS = [["paper-clipped", "paper-clipped (Eq 37, controller Eq 39)"], ["paper-model", "paper-model (Eq 48, controller Eq 50)"]];
 const CONTROLLER_OF = { "paper-clipped": "clipped-qft", "paper-model": "model-qft" };
 const FREQ_COLORS = ["#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf", "#8c564b"];
+// dense frequency grid for L0 and the validation plots (docs/qft.md: "grid", n in [10, 5000];
+// the default 300 misses the plant's narrow resonances; 1500 costs ~+40 ms per evaluation)
+const GRID = { n: 1500 };
 
 let st = null;
 
@@ -62,7 +65,7 @@ export async function render(root, route, session) {
 async function loadPreset(name) {
   st.preset = name;
   st.els.status.textContent = `evaluating preset ${name}…`;
-  const res = await evaluate({ preset: name });
+  const res = await evaluate({ preset: name, grid: GRID });
   if (!res) return;
   setController(res.controller);
   accept(res);
@@ -113,7 +116,7 @@ function scheduleEvaluate() {
   }
   st.els.status.textContent = "re-evaluating bounds checks…";
   st.timer = setTimeout(async () => {
-    const res = await evaluate({ preset: st.preset, controller: tf });
+    const res = await evaluate({ preset: st.preset, controller: tf, grid: GRID });
     if (res) accept(res);
   }, 250);
 }
@@ -227,9 +230,21 @@ function drawNichols() {
     traces.push(...boundTraces(b.combined, phases, col, `bound ${fmt(b.f_hz)} Hz (combined)`, null, true));
     for (const [spec, sb] of Object.entries(b.specs)) traces.push(...boundTraces(sb, phases, col, `${spec} @ ${fmt(b.f_hz)} Hz`, "dash", "legendonly"));
   });
+  // autoscale: every finite bound edge, the templates, the design points and L0 over the design
+  // band (a decade either side of the design frequencies), inside a sensible default window
+  const ext = { x: [], y: [] };
+  const take = (xs, ys) => {
+    for (let i = 0; i < ys.length; i++) {
+      if (ys[i] !== null && Number.isFinite(ys[i]) && Number.isFinite(xs[i])) { ext.x.push(xs[i]); ext.y.push(ys[i]); }
+    }
+  };
+  for (const t of traces) if (t.legendgroup !== "grid" && t.visible !== "legendonly") take(t.x, t.y);
   const L = localLoop();
   if (L) {
     const f = st.result.loop.f_hz;
+    const fLo = Math.min(...res.frequencies_hz) / 10;
+    const fHi = Math.max(...res.frequencies_hz) * 10;
+    f.forEach((ff, i) => { if (ff >= fLo && ff <= fHi) take([L.phase[i]], [L.mag[i]]); });
     traces.push({ type: "scatter", mode: "lines", x: L.phase, y: L.mag, name: "L0(jω) nominal loop", meta: "L0", line: { color: "#111", width: 2.2 },
       customdata: f, hovertemplate: "%{customdata:.3g} Hz: %{x:.1f}°, %{y:.2f} dB<extra>L0</extra>" });
     // design frequencies on the loop, and the templates placed there (template of L = G·P)
@@ -246,29 +261,41 @@ function drawNichols() {
       const col = FREQ_COLORS[i % FREQ_COLORS.length];
       traces.push({ type: "scatter", mode: "markers", x: tp.phase_deg.map((p) => p + gp + L.shift), y: tp.mag_db.map((m) => m + g.mag[0]),
         name: `template ${fmt(tp.f_hz)} Hz`, marker: { size: 4, color: col, opacity: 0.55 }, hovertemplate: `%{x:.1f}°, %{y:.2f} dB<extra>template ${fmt(tp.f_hz)} Hz</extra>` });
+      take(traces[traces.length - 1].x, traces[traces.length - 1].y);
       traces.push({ type: "scatter", mode: "markers+text", x: [ph0 + gp + L.shift], y: [m0 + g.mag[0]], text: [`${fmt(tp.f_hz)} Hz`], textposition: "top right",
         name: `L0 at ${fmt(tp.f_hz)} Hz`, showlegend: false, marker: { size: 10, color: col, symbol: "diamond", line: { color: "#000", width: 1 } },
         hovertemplate: `L0 at ${fmt(tp.f_hz)} Hz: %{x:.1f}°, %{y:.2f} dB<extra></extra>` });
     });
   }
   const lay = layout(`Nichols chart — ${res.name}`, "open-loop phase [deg]", "open-loop magnitude [dB]", {
-    xaxis: { title: { text: "open-loop phase [deg]" }, range: [-360, 0], dtick: 45, zeroline: false },
-    yaxis: { title: { text: "open-loop magnitude [dB]" }, range: [-40, 60], zeroline: false },
+    xaxis: { title: { text: "open-loop phase [deg]" }, range: nicholsRange(ext.x, [-360, 0], 45, 0), dtick: 45, zeroline: false },
+    yaxis: { title: { text: "open-loop magnitude [dB]" }, range: nicholsRange(ext.y, [-40, 40], 10, 6), zeroline: false },
     legend: { orientation: "v", x: 1.02, y: 1 }, margin: { l: 64, r: 10, t: 34, b: 50 }, hovermode: "closest",
   });
   Plotly.react(st.els.nichols, traces, lay, CONFIG);
   st.redraws++;
 }
 
+/** Axis range covering `values` (plus `pad`), rounded out to `step`, never smaller than `base`. */
+function nicholsRange(values, base, step, pad) {
+  if (!values.length) return base;
+  let lo = Math.min(base[0], Math.min(...values) - pad);
+  let hi = Math.max(base[1], Math.max(...values) + pad);
+  lo = Math.floor(lo / step) * step;
+  hi = Math.ceil(hi / step) * step;
+  return [lo, hi];
+}
+
 function drawVerdict(res) {
   const v = res.verdict || {};
   const flag = (ok, text) => h("li", { class: ok === false ? "verdict-fail" : ok ? "verdict-pass" : "muted" }, `${ok === false ? "✗" : ok ? "✓" : "–"} ${text}`);
-  st.els.verdict.replaceChildren(
+  st.els.verdict.replaceChildren(...[
     h("p", { class: v.ok ? "verdict-pass" : "verdict-fail", id: "verdict-line" }, v.ok ? "Design meets every check." : "Design does not meet every check."),
     h("ul", {}, flag(v.meets_bounds, "L0 inside the combined bounds at every design frequency"), flag(v.recheck_ok, "independent re-check"),
       flag(v.robustly_stable, "closed loop stable for every template plant"), flag(v.validation_ok, "closed-loop specs on the dense grid")),
     v.summary && v.summary.length ? h("ul", { class: "error" }, v.summary.map((s) => h("li", {}, s))) : null,
-    res.controller ? h("p", { class: "muted" }, `high-frequency gain ${fmt(res.controller.hf_gain_db)} dB`) : null);
+    res.controller ? h("p", { class: "muted" }, `high-frequency gain ${fmt(res.controller.hf_gain_db)} dB`) : null,
+  ].filter(Boolean)); // replaceChildren would print a null as the text "null"
   const pts = res.design_points || [];
   const specs = pts.length ? Object.keys(pts[0].per_spec) : [];
   st.els.points.replaceChildren(h("table", {}, h("thead", {}, h("tr", {}, h("th", {}, "f [Hz]"), h("th", { class: "num" }, "L0 phase [°]"), h("th", { class: "num" }, "L0 [dB]"),
@@ -298,7 +325,7 @@ function drawValidation(res) {
 
 async function autoShape() {
   st.els.status.textContent = "automatic loop shaping… (up to a few seconds)";
-  const res = await evaluate({ preset: st.preset, controller: currentTF() }, true);
+  const res = await evaluate({ preset: st.preset, controller: currentTF(), grid: GRID }, true);
   if (!res) return;
   setController(res.controller);
   accept(res);
@@ -314,7 +341,7 @@ async function save() {
     return;
   }
   try {
-    const d = await api.post("/designs", { name: st.els.saveName.value.trim() || "design", description: { preset: st.preset, controller: tf } });
+    const d = await api.post("/designs", { name: st.els.saveName.value.trim() || "design", description: { preset: st.preset, controller: tf, grid: GRID } });
     st.els.saved.replaceChildren(h("div", { class: "banner ok" }, `Saved design #${d.id}. `,
       h("a", { href: `#/schedule?design=${d.id}&controller=${CONTROLLER_OF[st.preset] || "clipped-qft"}`, id: "use-design" }, "Use it in an experiment")));
   } catch (e) {

@@ -1,6 +1,8 @@
 // Live run: samples from the WebSocket go into a ring buffer; a fixed-rate render loop
-// (requestAnimationFrame, capped at TARGET_FPS) draws whatever arrived, independent of the data
-// rate: sliding window via Plotly.extendTraces(maxPoints), full history via Plotly.react.
+// (requestAnimationFrame, capped at TARGET_FPS) redraws every live plot on every tick while the run
+// is running, independent of the data rate. During the run the traces are stroked on a canvas
+// over each Plotly plot (Plotly keeps the axes, whose ranges we set, and the legend); when the
+// run is final the plots become ordinary Plotly traces with hover (SignalPlots.setData).
 
 import * as api from "../api.js";
 import { fmt, fmtDuration, h, parseTime, select, toast } from "../dom.js";
@@ -14,15 +16,17 @@ export const title = "Live run";
 
 const TARGET_FPS = 30;
 const CAPACITY = 150000;
-const MAX_POINTS = 800; // per trace on screen: every k-th received row in window mode
+const MAX_POINTS = 1000; // per trace in the final (hoverable Plotly) plots
+const STATS_MS = 250; // the text stats are refreshed at 4 Hz
 
 let st = null;
 
 function newState() {
   return {
-    unsub: null, raf: 0, buf: null, stride: 1, plots: null, drawnTotal: 0, windowSec: 10, mode: "window",
-    lastDraw: 0, frames: 0, drawn: 0, t0: performance.now(), status: null, err: { n: 0, sq: 0, peak: 0, ref: 0 },
-    dirty: false, ended: false, run: null, telemetry: null, lastTelemetry: null,
+    unsub: null, raf: 0, buf: null, plots: null, windowSec: 10, mode: "window",
+    lastDraw: 0, frames: 0, drawn: 0, partial: 0, dataFrames: 0, ticks: 0, t0: performance.now(), status: null,
+    err: { n: 0, sq: 0, peak: 0, ref: 0 }, lastStats: 0, drawMs: 0, newRows: false,
+    dirty: false, ended: false, final: false, run: null, telemetry: null, lastTelemetry: null,
   };
 }
 
@@ -50,8 +54,7 @@ export async function render(root, route, session) {
   winSel.addEventListener("change", () => {
     st.mode = winSel.value === "full" ? "full" : "window";
     st.windowSec = Number(winSel.value) || Infinity;
-    st.drawnTotal = -1; // force a full redraw
-    st.dirty = true;
+    st.dirty = true; // live: the next frame uses the new window; final: a new Plotly draw
   });
   const abortBtn = session.hasRole("operator")
     ? h("button", { type: "button", class: "estop", id: "abort-run", onclick: async () => {
@@ -74,15 +77,26 @@ export async function render(root, route, session) {
     stats, plotRoot,
     h("section", { class: "card" }, h("h2", {}, "Timing telemetry"), teleText, teleDiv));
   st.plots = new SignalPlots(plotRoot, { panels: panelsWanted || PANELS.map((p) => p.id), maxPoints: MAX_POINTS, onlyVisible: true });
+  if (!["completed", "failed", "aborted", "cancelled"].includes(run.state)) st.plots.startLive();
   st.els = { banner, stats, teleDiv, teleText, badge: root.querySelector("#live-badge") };
+  // measuring hooks (tests, benchmarks/bench_frontend.py): a "frame" is a render tick in which
+  // every due live plot was actually redrawn (canvas stroked; synchronous, painted this frame)
   window.__qftlab.live = {
     get frames() { return st ? st.drawn : 0; },
     get rows() { return st && st.buf ? st.buf.total : 0; },
     points: (panel) => (st && st.plots ? st.plots.points(panel || "ground") : 0),
+    panelFrames: () => (st && st.plots ? st.plots.panelFrames() : {}),
+    get live() { return !!(st && st.plots && st.plots.live); },
     get state() { return st && st.status ? st.status.state : null; },
     get reason() { return st && st.status ? st.status.reason : null; },
-    resetCounters() { if (st) { st.drawn = 0; st.t0 = performance.now(); } },
+    resetCounters() { if (st) { st.drawn = 0; st.partial = 0; st.dataFrames = 0; st.ticks = 0; st.drawMs = 0; st.t0 = performance.now(); } },
     get fps() { return st ? (1000 * st.drawn) / (performance.now() - st.t0) : 0; },
+    get stats() {
+      if (!st) return null;
+      const el = performance.now() - st.t0;
+      return { seconds: el / 1000, frames: st.drawn, partialFrames: st.partial, framesWithNewData: st.dataFrames, ticks: st.ticks,
+        fps: (1000 * st.drawn) / el, dataFps: (1000 * st.dataFrames) / el, meanDrawMs: st.drawn ? st.drawMs / st.drawn : null };
+    },
   };
   drawStatus({ state: run.state, progress: run.progress, step: run.step, n_steps: run.n_steps, reason: run.reason });
   const mine = st;
@@ -99,6 +113,7 @@ function onMessage(s, msg) {
     s.dirty = true;
   } else if (msg.type === "end") {
     s.ended = true;
+    s.dirty = true;
     drawStatus({ ...(s.status || {}), state: msg.state, reason: msg.reason ?? s.status?.reason ?? null });
     api.get(`/runs/${s.run.id}`).then((r) => {
       if (s !== st) return;
@@ -111,11 +126,14 @@ function onMessage(s, msg) {
 }
 
 function addSamples(s, msg) {
-  if (!s.buf) s.buf = new RingBuffer(msg.channels, CAPACITY);
+  if (!s.buf) s.buf = new RingBuffer([...msg.channels, "err"], CAPACITY);
   const dec = msg.decimation || 1;
   const idx = s.buf.index;
   const map = msg.channels.map((c) => idx[c]);
-  const same = map.every((m, i) => m === i) && msg.channels.length === s.buf.channels.length;
+  const same = map.every((m, i) => m === i) && msg.channels.length === s.buf.channels.length - 1;
+  const iErr = idx.err;
+  const ixp0 = idx.xp;
+  const ides0 = idx.xp_des;
   const rows = [];
   for (let i = 0; i < msg.data.length; i++) {
     const rowIndex = msg.start + i * dec;
@@ -125,12 +143,15 @@ function addSamples(s, msg) {
       const r = new Array(s.buf.channels.length).fill(NaN);
       map.forEach((m, j) => { if (m !== undefined) r[m] = row[j]; });
       row = r;
-    }
+    } else row = row.concat(NaN);
+    // derived channel: actuator tracking error xp - xp_des
+    row[iErr] = ixp0 !== undefined && ides0 !== undefined ? row[ixp0] - row[ides0] : NaN;
     rows.push(row);
     s.buf.lastRow = rowIndex;
   }
   if (!rows.length) return;
   s.buf.push(rows);
+  s.newRows = true;
   // running tracking error (xp - xp_des), RMS relative to the peak desired displacement
   const ixp = idx.xp;
   const ides = idx.xp_des;
@@ -163,70 +184,63 @@ function drawStatus(msg) {
 function frame(s, now) {
   if (s !== st) return;
   s.raf = requestAnimationFrame((t) => frame(s, t));
-  if (now - s.lastDraw < 1000 / TARGET_FPS - 2 || !s.dirty) return;
+  // cap at TARGET_FPS without halving the rate when the browser's own frame interval is just
+  // under the period (rAF at ~33 Hz under load must not give 15 fps): allow 25 % early
+  if (now - s.lastDraw < 750 / TARGET_FPS) return;
   s.lastDraw = now;
-  s.dirty = false;
+  s.ticks++;
   try {
-    draw(s);
+    if (s.plots.live) {
+      if (s.ended) finalDraw(s);
+      else drawLive(s, now);
+    } else if (s.dirty && s.buf && s.buf.length) finalDraw(s);
+    if (s.telemetry && s.telemetry !== s.lastTelemetry) {
+      drawTelemetry(s.els.teleDiv, s.els.teleText, s.telemetry);
+      s.lastTelemetry = s.telemetry;
+    }
   } catch (e) {
     console.warn("live redraw failed", e);
   }
-  s.drawn++;
 }
 
-function draw(s) {
-  const b = s.buf;
-  if (b && b.length) {
-    const names = b.channels;
-    const win = s.mode === "full" ? Infinity : s.windowSec;
-    const rows = rowsPerWindow(b, s.windowSec);
-    const k = s.mode === "full" ? 1 : Math.max(1, Math.ceil(rows / MAX_POINTS));
-    if (s.mode === "full" || s.drawnTotal < 0 || !s.plots.drawn || k !== s.stride || b.total - s.drawnTotal > b.length) {
-      s.stride = k;
-      s.plots.setData(strided(b.window(names, win), k, b.total));
-    } else if (b.total > s.drawnTotal) {
-      const back = s.plots.catchUp();
-      if (back) s.plots.setData(strided(b.window(names, win), k, b.total), back);
-      const n = b.total - s.drawnTotal;
-      const cols = {};
-      for (const c of names) {
-        const col = b.column(c);
-        cols[c] = col.subarray(col.length - n);
-      }
-      s.plots.extend(strided(cols, k, b.total), Math.ceil(rows / k));
-    }
-    s.drawnTotal = b.total;
+/** One live frame: every due plot redrawn from the ring buffer (fixed rate, new data or not). */
+function drawLive(s, now) {
+  if (!s.buf || !s.buf.length) return;
+  const t1 = performance.now();
+  const view = { mode: s.mode, windowSec: s.windowSec, duration: expectedDuration(s) };
+  const r = s.plots.drawLive(s.buf, view);
+  if (r.due && r.drawn === r.due) {
+    s.drawn++;
+    s.drawMs += performance.now() - t1;
+    if (s.newRows) s.dataFrames++;
+  } else if (r.drawn) s.partial++;
+  s.newRows = false;
+  s.dirty = false;
+  if (now - s.lastStats >= STATS_MS) {
+    s.lastStats = now;
     drawStats(s);
   }
-  if (s.telemetry && s.telemetry !== s.lastTelemetry) {
-    drawTelemetry(s.els.teleDiv, s.els.teleText, s.telemetry);
-    s.lastTelemetry = s.telemetry;
+}
+
+/** The run is final (or was when the page opened): ordinary Plotly traces with hover. */
+function finalDraw(s) {
+  s.dirty = false;
+  s.final = true;
+  if (!s.buf || !s.buf.length) {
+    s.plots.stopLive();
+    return;
   }
+  const b = s.buf;
+  const win = s.mode === "full" ? Infinity : s.windowSec;
+  s.plots.setData(b.window(b.channels, win));
+  drawStats(s);
 }
 
-/** Keep the rows whose global index (total - len + i) is a multiple of k: stable across frames. */
-function strided(cols, k, total) {
-  if (k <= 1) return cols;
-  const out = {};
-  for (const [name, a] of Object.entries(cols)) {
-    const first = total - a.length;
-    const start = (k - (first % k)) % k;
-    const r = new Float64Array(Math.max(0, Math.ceil((a.length - start) / k)));
-    for (let i = start, j = 0; i < a.length; i += k, j++) r[j] = a[i];
-    out[name] = r;
-  }
-  return out;
-}
-
-function rowsPerWindow(b, seconds) {
-  return maxPointsFor(b, seconds);
-}
-
-function maxPointsFor(b, seconds) {
-  const t = b.column("t");
-  if (t.length < 2) return 1000;
-  const rate = (t.length - 1) / Math.max(1e-9, t[t.length - 1] - t[0]);
-  return Math.max(50, Math.ceil(rate * seconds));
+function expectedDuration(s) {
+  const m = s.status || {};
+  const dt = s.run && s.run.spec ? s.run.spec.dt : null;
+  if (m.n_steps && dt) return m.n_steps * dt;
+  return s.run && s.run.spec && s.run.spec.duration ? s.run.spec.duration : null;
 }
 
 function drawStats(s) {
