@@ -212,6 +212,29 @@ class _Stop:
                 ex.uploader.give_up_s = min(ex.uploader.give_up_s, 5.0)
 
 
+def warm_up() -> float:
+    """Load (or compile) the numba kernels before taking work, so that the first claimed run does
+    not spend seconds compiling between claim and start — long enough, on a busy machine, for
+    the backend to declare the engine's heartbeat lost. Returns the seconds it took."""
+    import numpy as np
+
+    from rt_engine.channels import N_CHANNELS
+    from rt_engine.hybrid import PartitionedStepper, Stepper, Substructure
+    from rt_engine.params import SimulationParams
+
+    t0 = time.monotonic()
+    ag = np.zeros(8)
+    for ctrl in ("clipped-qft", "model-qft", "uncontrolled"):
+        p = SimulationParams(controller=ctrl)
+        st = Stepper(p, ag)
+        st.run(np.empty((st.n_steps, N_CHANNELS)))
+        ps = PartitionedStepper(p, ag)
+        ps.command()
+        ps.advance(0.0, 0.0, np.empty(N_CHANNELS))
+    Substructure(SimulationParams()).step(0.0, 0.0)
+    return time.monotonic() - t0
+
+
 def serve_backend(args) -> int:
     """Register with the backend and serve claimed runs until SIGTERM/SIGINT."""
     from qftlab.cli import CliError
@@ -238,6 +261,8 @@ def serve_backend(args) -> int:
     name = args.name or socket.gethostname()
     work = Path(args.work_dir)
     rt = _rt_options(args)
+    warm_s = warm_up()
+    print(f"engine kernels ready in {warm_s:.1f} s", flush=True)
     delay = 0.2
     engine_id = None
     while engine_id is None and not stop.event.is_set():

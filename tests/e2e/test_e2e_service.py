@@ -44,7 +44,7 @@ def _queue(svc, **spec) -> int:
 def test_queue_follow_download_and_match_simulate(service, tmp_path):
     svc = service.start()
     spec = {"record": "elcentro", "scale": 0.4, "controller": "clipped-qft", "dt": 5e-4, "duration": 4.0,
-            "rig": "virtual", "mode": "realtime"}
+            "rig": "virtual", "mode": "fast"}
     run_id = _queue(svc, **spec)
     token = svc.headers["Authorization"].split()[1]
     msgs = []

@@ -20,6 +20,46 @@ const CONTROLLERS = [
 
 let els = {};
 
+let openapi = null;
+/** Does the backend offer `method path`? (read from /openapi.json once; no 404 probing) */
+async function hasRoute(path, method) {
+  try {
+    if (!openapi) openapi = fetch("/openapi.json").then((r) => (r.ok ? r.json() : { paths: {} }));
+    const doc = await openapi;
+    return !!(doc.paths && doc.paths[path] && doc.paths[path][method]);
+  } catch {
+    return false;
+  }
+}
+
+const LIMIT_UNITS = { stroke_m: ["stroke", 1000, "mm"], force_n: ["force", 1, "N"], velocity_mps: ["velocity", 1, "m/s"], voltage_max: ["voltage", 1, "V"], drift_m: ["drift", 1000, "mm"] };
+
+function limitsText(limits) {
+  return Object.entries(LIMIT_UNITS).filter(([k]) => limits && limits[k] != null)
+    .map(([k, [n, f, u]]) => `${n} ≤ ${fmt(limits[k] * f, 4)} ${u}`).join(", ") || "limits not advertised";
+}
+
+/** Peaks of a predicted run (rows of xp,f_d,vp,v_cmd,x1,x2,x3) against a rig's limits (rt_engine.safety). */
+export function envelopeVerdict(sig, limits) {
+  const c = Object.fromEntries(sig.channels.map((n, i) => [n, i]));
+  const pk = { stroke_m: 0, force_n: 0, velocity_mps: 0, voltage_max: -Infinity, drift_m: 0 };
+  let finite = true;
+  for (const r of sig.data) {
+    if (r.some((v) => v === null || !Number.isFinite(v))) finite = false;
+    pk.stroke_m = Math.max(pk.stroke_m, Math.abs(r[c.xp]));
+    pk.force_n = Math.max(pk.force_n, Math.abs(r[c.f_d]));
+    pk.velocity_mps = Math.max(pk.velocity_mps, Math.abs(r[c.vp]));
+    pk.voltage_max = Math.max(pk.voltage_max, r[c.v_cmd]);
+    pk.drift_m = Math.max(pk.drift_m, Math.abs(r[c.x1]), Math.abs(r[c.x2] - r[c.x1]), Math.abs(r[c.x3] - r[c.x2]));
+  }
+  const bad = finite ? [] : ["the prediction contains NaN/inf"];
+  for (const [k, [n, f, u]] of Object.entries(LIMIT_UNITS)) {
+    if (limits[k] != null && pk[k] > limits[k]) bad.push(`predicted ${n} ${fmt(pk[k] * f, 4)} ${u} exceeds the limit ${fmt(limits[k] * f, 4)} ${u}`);
+  }
+  const peaks = Object.entries(LIMIT_UNITS).map(([k, [n, f, u]]) => `${n} ${fmt(pk[k] * f, 4)} ${u}`).join(", ");
+  return { bad, peaks, pk };
+}
+
 function recordOption(r) {
   return [r.name, `${r.name} — PGA ${fmt(r.pga_g)} g, ${fmt(r.duration)} s (${r.source === "builtin" ? "built-in" : "upload"})`];
 }
@@ -130,14 +170,53 @@ export async function render(root, route, session) {
     mode.input.value = "realtime";
     mode.input.disabled = true;
     envelope.append(h("p", { class: "muted" }, "Hardware rig: checking the pre-run envelope…"));
-    try {
-      const v = await api.post("/experiments/check", spec());
-      envelope.replaceChildren(h("div", { class: `banner ${v.ok ? "ok" : "error"}`, id: "envelope-verdict" },
-        v.ok ? "Envelope check passed: the predicted response stays inside the rig limits." : `Envelope check failed: ${(v.violations || []).map((x) => x.message || JSON.stringify(x)).join("; ") || v.reason || "limits exceeded"}`));
-    } catch (e) {
-      envelope.replaceChildren(h("div", { class: "banner error", id: "envelope-verdict" }, `Envelope check unavailable: ${e.message}`));
+    if (await hasRoute("/api/v1/experiments/check", "post")) {
+      try {
+        const v = await api.post("/experiments/check", spec());
+        envelope.replaceChildren(h("div", { class: `banner ${v.ok ? "ok" : "error"}`, id: "envelope-verdict" },
+          v.ok ? "Envelope check passed: the predicted response stays inside the rig limits." : `Envelope check failed: ${(v.violations || []).map((x) => x.message || JSON.stringify(x)).join("; ") || v.reason || "limits exceeded"}`));
+      } catch (e) {
+        envelope.replaceChildren(h("div", { class: "banner error", id: "envelope-verdict" }, `Envelope check unavailable: ${e.message}`));
+      }
+      return;
     }
+    // No check route on this backend: the engine runs the check when the run starts (a refused
+    // run ends "failed" with the violations as its reason). Offer the same prediction on demand:
+    // a fast run of this spec on the virtual rig, its peaks compared with this rig's limits.
+    const btn = h("button", { type: "button", id: "envelope-predict", disabled: !canOperate }, "Predict on the virtual rig");
+    const out = h("div", { id: "envelope-verdict", "aria-live": "polite" });
+    btn.addEventListener("click", () => predictEnvelope(r, btn, out));
+    envelope.replaceChildren(h("div", { class: "banner info", id: "envelope-info" },
+      `Pre-run envelope check for ${r.name}: the engine predicts the run and refuses it before it starts if the prediction exceeds the rig limits `,
+      `(${limitsText(r.limits)}); a refused run ends failed with the reason.`),
+    h("div", { class: "toolbar" }, btn, h("small", { class: "help" }, "queues a fast virtual run of this spec (it shows in the history)")), out);
   };
+
+  async function predictEnvelope(r, btn, out) {
+    btn.disabled = true;
+    out.replaceChildren(h("p", { class: "muted" }, "predicting on the virtual rig…"));
+    try {
+      const exp = await api.post("/experiments", { ...spec(), rig: "virtual", mode: "fast", name: `envelope prediction for ${r.name}`, priority: 100 });
+      const id = exp.run_ids[0];
+      let run;
+      for (let i = 0; i < 600; i++) {
+        run = await api.get(`/runs/${id}`);
+        if (["completed", "failed", "aborted", "cancelled"].includes(run.state)) break;
+        out.replaceChildren(h("p", { class: "muted" }, `predicting on the virtual rig… run #${id} ${run.state} ${fmt(100 * (run.progress || 0), 3)} %`));
+        await new Promise((ok) => setTimeout(ok, 1000));
+      }
+      if (run.state !== "completed") throw new Error(`prediction run #${id} ${run.state}${run.reason ? `: ${run.reason}` : ""}`);
+      const sig = await api.get(`/runs/${id}/signals`, { channels: "xp,f_d,vp,v_cmd,x1,x2,x3", max_points: 40000 });
+      const v = envelopeVerdict(sig, r.limits || {});
+      out.replaceChildren(h("div", { class: `banner ${v.bad.length ? "error" : "ok"}` },
+        v.bad.length ? `Envelope check would refuse the run: ${v.bad.join("; ")}.` : "Envelope check passes: the predicted response stays inside the rig limits.",
+        ` Predicted peaks (run #${id}${sig.decimation > 1 ? `, every ${sig.decimation}th step` : ""}): ${v.peaks}.`));
+    } catch (e) {
+      out.replaceChildren(h("div", { class: "banner error" }, `Prediction failed: ${e.message}`));
+    } finally {
+      btn.disabled = !canOperate;
+    }
+  }
   rig.input.addEventListener("change", updateEnvelope);
 
   function spec() {

@@ -58,7 +58,7 @@ def test_samples_idempotent_and_overlap_safe(client, app, operator, engine_heade
     lines = text.strip().split("\n")
     assert lines[0].startswith("t [s],ag [m/s^2],x1 [m]")
     data = np.array([[float(x) for x in ln.split(",")] for ln in lines[1:]])
-    np.testing.assert_array_equal(data, rows(0, 120))
+    np.testing.assert_allclose(data, rows(0, 120), rtol=1e-14, atol=0)   # 15 significant digits
 
 
 def test_samples_bad_body_is_422(client, operator, engine_headers, engine_id):
@@ -121,7 +121,7 @@ def test_csv_channels_and_decimate(client, operator, engine_headers, engine_id):
                        headers=operator).text.strip().split("\n")
     assert lines[0] == "t [s],x1 [m]"
     data = np.array([[float(x) for x in ln.split(",")] for ln in lines[1:]])
-    np.testing.assert_array_equal(data, rows(0, 80)[::3][:, [0, 2]])
+    np.testing.assert_allclose(data, rows(0, 80)[::3][:, [0, 2]], rtol=1e-14, atol=0)
     bad = client.get(f"/api/v1/runs/{rid}/signals.csv?channels=t,warp", headers=operator)
     assert bad.status_code == 422 and "warp" in bad.json()["detail"]
     js = client.get(f"/api/v1/runs/{rid}/signals?channels=x1&max_points=20", headers=operator).json()
