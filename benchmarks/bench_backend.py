@@ -174,9 +174,9 @@ def engine_misses(be: Backend, n_viewers: int, seconds: float, engine_proc) -> d
             raise SystemExit("engine run did not finish")
         time.sleep(0.5)
     tel = run.get("telemetry") or {}
-    keys = {k: v for k, v in tel.items() if "miss" in k or "late" in k or "overrun" in k}
-    print(f"[engine] realtime {seconds:g} s run, {n_viewers} viewers: state {run['state']}, "
-          f"telemetry {json.dumps(keys or tel)[:400]}")
+    late = {k: v for k, v in (tel.get("lateness") or {}).items() if k != "hist"}
+    print(f"[engine] realtime {seconds:g} s run, {n_viewers} viewers: {run['state']} ({run['reason']}); "
+          f"missed deadlines {tel.get('missed_deadlines')} of {tel.get('steps')} steps; lateness us {late}")
     return tel
 
 

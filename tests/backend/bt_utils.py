@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from backend.core.config import Settings
+from backend.core.db import make_engine
 from rt_engine.channels import CHANNEL_NAMES, N_CHANNELS
 
 
@@ -48,3 +50,17 @@ def send(client, eng_h, run_id, start, n):
                     content=rows(start, n).astype("<f8").tobytes())
     assert r.status_code == 200, r.text
     return r.json()
+
+
+def make_test_settings(tmp_path) -> Settings:
+    return Settings(QFTLAB_HOME=tmp_path, SCRYPT_N=1024, FIRST_ADMIN_PASSWORD="admin-pass-123",
+                    ENGINE_HEARTBEAT_TIMEOUT=5.0)
+
+
+def sqlite_db(tmp_path):
+    """(settings, engine) on a fresh SQLite file; modules whose subject is not the data layer
+    override ``db`` with this (the data layer itself runs on both databases)."""
+    settings = make_test_settings(tmp_path)
+    engine = make_engine(settings.database_url)
+    yield settings, engine
+    engine.dispose()

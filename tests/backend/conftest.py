@@ -6,10 +6,9 @@ import secrets
 
 import pytest
 import sqlalchemy as sa
-from bt_utils import auth, login
+from bt_utils import auth, login, make_test_settings, sqlite_db
 from fastapi.testclient import TestClient
 
-from backend.core.config import Settings
 from backend.core.db import make_engine
 from backend.main import create_app
 
@@ -45,12 +44,9 @@ def pg_schema():
 @pytest.fixture(params=["sqlite", pytest.param("postgres", marks=pytest.mark.postgres)])
 def db(request, tmp_path):
     """(settings, engine) on SQLite or on a fresh Postgres schema."""
-    settings = Settings(QFTLAB_HOME=tmp_path, SCRYPT_N=1024, FIRST_ADMIN_PASSWORD="admin-pass-123",
-                        ENGINE_HEARTBEAT_TIMEOUT=5.0)
+    settings = make_test_settings(tmp_path)
     if request.param == "sqlite":
-        engine = make_engine(settings.database_url)
-        yield settings, engine
-        engine.dispose()
+        yield from sqlite_db(tmp_path)
     else:
         pg = request.getfixturevalue("pg_schema")
         engine = make_engine(pg[0], schema=pg[1])

@@ -149,6 +149,7 @@ _RESOURCE = re.compile(r"Failed to load resource: the server responded with a st
 def page(browser, lab):
     ctx = browser.new_context(viewport={"width": 1440, "height": 900}, accept_downloads=True)
     pg = ctx.new_page()
+    pg.set_default_timeout(90_000)  # the shared box is often heavily loaded; waits are on conditions
     errors: list[str] = []
     pg.allowed_status = set()
     pg.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)

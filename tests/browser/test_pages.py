@@ -7,7 +7,12 @@ from conftest import ADMIN_PW, shot, sign_in, wait_for
 
 from rt_engine.channels import CHANNEL_NAMES, csv_header
 
-pytestmark = [pytest.mark.browser, pytest.mark.timeout(300)]
+pytestmark = [pytest.mark.browser, pytest.mark.timeout(480)]
+
+# generous waits: the box running these is shared and often heavily loaded; every wait is on a
+# condition (progress, state, points), never a fixed sleep
+SLOW = 180_000  # ms, for page.wait_for_*
+LIVE_PANELS = ("ground", "disp", "acc", "damper", "hystx", "hystv", "track")
 
 HAS_POINTS = "() => window.__qftlab.live && window.__qftlab.live.points('ground') > 0"
 GROUND_DRAWN = "() => document.querySelector('#plot-ground') && document.querySelector('#plot-ground').data"
@@ -20,6 +25,10 @@ TWO_OVERLAID = "() => (document.querySelector('#cmp-x1').data || []).length === 
 
 def live_points(page, panel="ground") -> int:
     return page.evaluate(f"() => window.__qftlab.live ? window.__qftlab.live.points('{panel}') : 0")
+
+
+def all_points(page) -> dict:
+    return {p: live_points(page, p) for p in LIVE_PANELS}
 
 
 def test_sign_in_shows_user_role_and_rejects_a_wrong_password(page, lab):
@@ -39,6 +48,7 @@ def test_sign_in_shows_user_role_and_rejects_a_wrong_password(page, lab):
 
 def test_schedule_a_run_and_watch_the_live_plots_grow(page, lab):
     sign_in(page, lab)
+    page.wait_for_selector("#who")
     page.goto(lab.base + "/#/schedule")
     page.wait_for_selector("#schedule-form")
     # defaults of the paper: El Centro, 0.4, clipped QFT, virtual rig
@@ -48,33 +58,46 @@ def test_schedule_a_run_and_watch_the_live_plots_grow(page, lab):
     assert page.input_value("select[name=rig]") == "virtual"
     assert "PGA" in page.inner_text("select[name=record]")
     page.select_option("select[name=mode]", "realtime")
-    page.fill("input[name=duration]", "6")
+    page.fill("input[name=duration]", "12")
     shot(page, "schedule")
     page.get_by_role("button", name="Queue experiment").click()
     page.wait_for_url("**/#/live/*")
     run_id = int(page.url.rsplit("/", 1)[1])
-    page.wait_for_function(HAS_POINTS, timeout=60000)
-    first = live_points(page)
-    wait_for(lambda: live_points(page) > first + 20, 30, "more live points")
-    for panel in ("disp", "acc", "damper", "hystx", "hystv", "track"):
-        assert live_points(page, panel) > 0, panel
+    # the first run of a fresh engine may load/compile its kernels: wait on progress, generously
+    page.wait_for_function(HAS_POINTS, timeout=SLOW)
+    first = all_points(page)
+    assert page.evaluate("() => window.__qftlab.live.live"), "the page should draw live while the run runs"
+    # EVERY live plot gains points (the hysteresis and tracking plots too, although below the fold)
+    wait_for(lambda: all(n > first[p] for p, n in all_points(page).items()), 120,
+             f"every live plot to gain points (first {first}, now {all_points(page)})", interval=0.25)
+    frames = page.evaluate("() => window.__qftlab.live.panelFrames()")
     assert page.inner_text("#conn") in ("live", "ended")
     shot(page, "live")
-    lab.wait_state(run_id, "completed", 90)
-    page.wait_for_selector("#live-status:has-text('completed')", timeout=30000)
+    lab.wait_state(run_id, "completed", 240)
+    page.wait_for_selector("#live-status:has-text('completed')", timeout=SLOW)
+    if frames:  # drawn live: every panel was redrawn more than once, the visible ones many times
+        assert all(frames[p] > 1 for p in LIVE_PANELS), frames
+    # final: ordinary Plotly traces with hover, every plot filled
+    page.wait_for_function("() => !window.__qftlab.live.live", timeout=SLOW)
+    for p in LIVE_PANELS:
+        assert page.evaluate(f"() => document.querySelector('#plot-{p}').data[0].x.length") > 100, p
+    assert page.evaluate("() => document.querySelector('#plot-hystx')._fullLayout.hovermode") == "closest"
+    shot(page, "live-final")
 
 
 def test_abort_a_running_run_shows_the_trip_reason(page, lab):
-    run_id = lab.queue(mode="realtime", duration=30)
+    # real time and long enough to abort mid-run, whatever the load
+    run_id = lab.queue(mode="realtime", duration=60)
     sign_in(page, lab)
     page.wait_for_selector("#who")
-    lab.wait_state(run_id, "running", 60)
+    lab.wait_state(run_id, "running", 240)
     page.goto(lab.base + f"/#/live/{run_id}")
-    page.wait_for_function(HAS_POINTS, timeout=60000)
+    page.wait_for_function(HAS_POINTS, timeout=SLOW)
+    assert lab.run(run_id)["state"] == "running"
     page.click("#abort-run")
-    run = lab.wait_state(run_id, ("aborted", "failed"), 60)
+    run = lab.wait_state(run_id, ("aborted", "failed", "completed"), 120)
     assert run["state"] == "aborted" and run["reason"], run
-    page.wait_for_selector("#live-status:has-text('aborted')", timeout=30000)
+    page.wait_for_selector("#live-status:has-text('aborted')", timeout=SLOW)
     assert "e-stop" in page.inner_text("#live-status")
     shot(page, "live-aborted")
     page.goto(lab.base + f"/#/runs/{run_id}")
@@ -85,7 +108,7 @@ def test_abort_a_running_run_shows_the_trip_reason(page, lab):
 @pytest.fixture(scope="module")
 def two_runs(lab):
     ids = [lab.queue(duration=3, controller=c) for c in ("clipped-qft", "passive-on")]
-    return [lab.wait_state(i, "completed", 120) for i in ids]
+    return [lab.wait_state(i, "completed", 300) for i in ids]
 
 
 def test_run_detail_and_csv_download_header_and_rows(page, lab, two_runs):
@@ -95,7 +118,7 @@ def test_run_detail_and_csv_download_header_and_rows(page, lab, two_runs):
     page.goto(lab.base + f"/#/runs/{run['id']}")
     page.wait_for_selector("#indices td[data-index=J1]")
     assert page.inner_text("#indices td[data-index=J1]") not in ("", "—")
-    page.wait_for_function(GROUND_DRAWN)
+    page.wait_for_function(GROUND_DRAWN, timeout=SLOW)
     shot(page, "run-detail")
     # chosen channels
     page.check("input[name=dl-channel][value=t]")
@@ -119,17 +142,27 @@ def test_designer_preset_then_pole_edit_moves_the_loop(page, lab):
     sign_in(page, lab)
     page.wait_for_selector("#who")
     page.goto(lab.base + "/#/designer")
-    page.wait_for_function(DESIGNER_READY, timeout=30000)
+    page.wait_for_function(DESIGNER_READY, timeout=SLOW)
     page.select_option("#preset-select", "paper-model")
-    page.wait_for_function(MODEL_LOADED, timeout=30000)
+    page.wait_for_function(MODEL_LOADED, timeout=SLOW)
     before = page.evaluate("() => window.__qftlab.designer.loopTrace()")
+    # the dense grid resolves the narrow resonances (grid.n = 1500 requested)
+    assert len(before["y"]) >= 1500
+    # autoscaled: L0 at every design frequency, the templates and the bounds are inside the chart
+    rng = page.evaluate("() => document.querySelector('#nichols')._fullLayout.yaxis.range")
+    marks = page.evaluate("() => document.querySelector('#nichols').data"
+                          ".filter(t => (t.name || '').startsWith('L0 at '))"
+                          ".map(t => [t.x[0], t.y[0], t.text[0]])")
+    assert len(marks) == 3 and all(rng[0] <= y <= rng[1] for _, y, _ in marks), (rng, marks)
+    assert all(t.endswith("Hz") for _, _, t in marks)
+    assert "null" not in page.inner_text("#verdict")
     wn = page.locator("input.pole-wn").first
     wn.fill("20")
     after = page.evaluate("() => window.__qftlab.designer.loopTrace()")
     assert after["y"] != before["y"], "the loop trace did not change after editing a pole"
     assert len(after["y"]) == len(before["y"])
     # the server re-evaluation follows (debounced) with the edited controller
-    page.wait_for_function(POLE_AT_20, timeout=30000)
+    page.wait_for_function(POLE_AT_20, timeout=SLOW)
     assert page.inner_text("#verdict-line")
     shot(page, "designer")
 
@@ -144,7 +177,7 @@ def test_compare_two_runs_table2_layout_and_bars(page, lab, two_runs):
         assert page.locator(f"#compare-table tr[data-run-id='{r['id']}']").count() == 1
     # the paper's clipped-QFT El Centro row sits beside the run
     assert "259.6" in page.inner_text("#compare-table")
-    page.wait_for_function(TWO_OVERLAID)
+    page.wait_for_function(TWO_OVERLAID, timeout=SLOW)
     n_bars = page.evaluate("() => document.querySelector('#cmp-bars').data.length")
     assert n_bars == 6 * 2 + 6  # two runs and the paper's values, per index
     shot(page, "compare")
@@ -177,3 +210,22 @@ def test_admin_page_lists_users_rigs_and_audit(page, lab):
     assert "auth.login" in page.inner_text("#audit-table")
     assert "virtual" in page.inner_text("#rigs")
     shot(page, "admin")
+
+
+def test_schedule_hardware_rig_shows_the_envelope_verdict(page, lab):
+    sign_in(page, lab)
+    page.wait_for_selector("#who")
+    page.goto(lab.base + "/#/schedule")
+    page.wait_for_selector("#schedule-form")
+    page.fill("input[name=duration]", "2")
+    page.select_option("select[name=rig]", "emulator")  # qftlab serve's rig emulator: hardware
+    assert page.input_value("select[name=mode]") == "realtime"
+    assert page.is_disabled("select[name=mode]")
+    page.wait_for_selector("#envelope-info, #envelope-verdict .banner", timeout=SLOW)
+    if page.locator("#envelope-predict").count():  # no check route: the prediction on the virtual rig
+        assert "stroke ≤ 12.7 mm" in page.inner_text("#envelope-info")
+        page.click("#envelope-predict")
+        page.wait_for_selector("#envelope-verdict .banner", timeout=SLOW)
+    text = page.inner_text("#envelope-verdict")
+    assert "Envelope check passes" in text and "stroke" in text, text
+    shot(page, "schedule-envelope")

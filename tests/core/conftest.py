@@ -2,23 +2,8 @@
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
-
-from rt_engine.channels import CHANNEL_INDEX, N_CHANNELS
-
-
-def make_rows(n: int = 2001, dt: float = 5e-4, **channels) -> np.ndarray:
-    """An (n, N_CHANNELS) array of zeros with ``t`` filled and the given channels set.
-
-    Each keyword is a channel name with an array of length n, or a function of t.
-    """
-    rows = np.zeros((n, N_CHANNELS))
-    t = np.arange(n) * dt
-    rows[:, CHANNEL_INDEX["t"]] = t
-    for name, value in channels.items():
-        rows[:, CHANNEL_INDEX[name]] = value(t) if callable(value) else value
-    return rows
+from core_rows import make_rows
 
 
 @pytest.fixture

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import make_rows
+from core_rows import make_rows
 
 from qftlab.cli import main
 from qftlab.plots import TRACE_NAMES, write_run_html

@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import make_rows
+from core_rows import make_rows
 
 from rt_engine.indices import (
     BUILDING_WEIGHT_N,

@@ -121,8 +121,18 @@ def test_engine_killed_mid_run_is_failed_with_every_sample_kept(tmp_path):
         svc.stop()
 
 
-def test_backend_down_for_seconds_mid_run_loses_nothing(service):
-    svc = service.start()
+def test_backend_down_for_seconds_mid_run_loses_nothing(tmp_path):
+    # a generous heartbeat timeout: on a loaded box the restarted backend can be slow to answer;
+    # what is tested is that no sample is lost across the outage
+    svc = Service(tmp_path, heartbeat_timeout=15.0)
+    try:
+        _backend_down(svc)
+    finally:
+        svc.stop()
+
+
+def _backend_down(svc):
+    svc.start()
     run_id = _queue(svc, record="elcentro", controller="passive-on", duration=10.0, mode="realtime")
     wait_for(lambda: svc.run(run_id)["stored_until"] > 1000, 60, "the run to stream samples")
     svc.stop_backend()
@@ -130,7 +140,7 @@ def test_backend_down_for_seconds_mid_run_loses_nothing(service):
     svc.start_backend()
     run = wait_for(lambda: (r := svc.run(run_id))["state"] not in ("running", "queued") and r, 120,
                    "the run to finish")
-    assert run["state"] == "completed", run
+    assert run["state"] == "completed", (run["state"], run["reason"], output(svc.engine)[-2000:])
     assert run["stored_until"] == run["n_steps"] + 1 == 20001
     _, data = _csv(svc, run_id)
     assert len(data) == 20001

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import pytest
-from bt_utils import queue
+from bt_utils import queue, sqlite_db
 
 from rt_engine.control import paper
 
@@ -13,6 +13,12 @@ def preset_result():
     from rt_engine.qft import evaluate_design
 
     return evaluate_design({"preset": "paper-clipped"})
+
+
+@pytest.fixture
+def db(tmp_path):
+    """SQLite only here: this module tests the API, not the data layer (which runs on both)."""
+    yield from sqlite_db(tmp_path)
 
 
 def test_evaluate_does_not_store(client, operator, preset_result):

@@ -4,9 +4,16 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from bt_utils import queue
+import pytest
+from bt_utils import queue, sqlite_db
 
 from rt_engine.model.ground_motion import BUILTIN_RECORDS, DATA_DIR
+
+
+@pytest.fixture
+def db(tmp_path):
+    """SQLite only here: this module tests the API, not the data layer (which runs on both)."""
+    yield from sqlite_db(tmp_path)
 
 
 def _upload(client, h, filename, text, **form):

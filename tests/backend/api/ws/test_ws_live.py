@@ -3,10 +3,16 @@
 from __future__ import annotations
 
 import pytest
-from bt_utils import queue, rows, run_to_running, send
+from bt_utils import queue, rows, run_to_running, send, sqlite_db
 from starlette.websockets import WebSocketDisconnect
 
 from rt_engine.channels import CHANNEL_NAMES
+
+
+@pytest.fixture
+def db(tmp_path):
+    """SQLite only here: this module tests the API, not the data layer (which runs on both)."""
+    yield from sqlite_db(tmp_path)
 
 
 def _token(h):
