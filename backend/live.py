@@ -32,6 +32,7 @@ def decimation_for(dt: float, rate_hz: float) -> int:
 @dataclass
 class _RunFeed:
     decimation: int
+    next_row: int = 0                                # rows before this were published already
     window: deque = field(default_factory=deque)     # (row index, list of floats), decimated
     subscribers: set = field(default_factory=set)    # (loop, queue)
 
@@ -102,6 +103,12 @@ class LiveHub:
             return
         with self._lock:
             feed = self._feed(run_id, dt)
+            if start < feed.next_row:                # a resent chunk: publish only its new rows
+                rows = rows[feed.next_row - start:]
+                start = feed.next_row
+                if len(rows) == 0:
+                    return
+            feed.next_row = start + len(rows)
             d = feed.decimation
             first = (-start) % d
             sel = rows[first::d]

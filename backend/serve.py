@@ -86,7 +86,7 @@ def run(args) -> int:
     except ValidationError as exc:
         err = exc.errors()[0]
         raise CliError(f"{'.'.join(map(str, err['loc'])) or 'settings'}: {err['msg']}") from None
-    home = settings.QFTLAB_HOME
+    home = settings.QFTLAB_HOME.resolve()
     home.mkdir(parents=True, exist_ok=True)
     try:
         app = create_app(settings, announce=lambda m: print(m, flush=True))

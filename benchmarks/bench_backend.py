@@ -218,6 +218,15 @@ def bench_csv(be: Backend):
     t = time.monotonic()
     base = sum(len(_format_slow(data[k:k + 8192])) for k in range(0, n, 8192))
     wb = time.monotonic() - t
+    from backend.csv_export import format_block
+
+    cpu = {}
+    for name, fmt in (("vectorised", format_block), ("repr", _format_slow)):
+        t = time.process_time()
+        nbytes = sum(len(fmt(data[k:k + 8192])) for k in range(0, n, 8192))
+        cpu[name] = nbytes / (time.process_time() - t) / 1e6
+    print(f"[csv] formatter alone, per CPU-second of this process: vectorised {cpu['vectorised']:.0f} MB/s, "
+          f"repr {cpu['repr']:.0f} MB/s (x{cpu['vectorised'] / cpu['repr']:.1f})")
     print(f"[csv] 40 s run, {n} rows x {N_CHANNELS}: {size / 1e6:.1f} MB in {best:.2f} s = "
           f"{size / best / 1e6:.0f} MB/s over HTTP (best of 3; target >= 50); "
           f"repr baseline (formatting only, same run): {base / wb / 1e6:.0f} MB/s")

@@ -88,8 +88,7 @@ def claim(session: Session, eng: Engine, actor: str) -> tuple[Run, Record] | Non
     session.commit()
     run = session.get(Run, run_id)
     session.refresh(run)
-    return run, session.get(Record, run.spec.get("record_id")) or session.scalar(
-        select(Record).where(Record.name == run.record))
+    return run, session.scalar(select(Record).where(Record.name == run.record))
 
 
 def _abort_answer(run: Run) -> tuple[bool, str | None]:
@@ -136,17 +135,21 @@ def _insert_ignore(session: Session, values: dict) -> bool:
     return session.execute(stmt).first() is not None   # (rowcount is -1 here with psycopg 3)
 
 
-def store_samples(session: Session, run: Run, start_row: int, body: bytes) -> tuple[np.ndarray, int]:
-    """Store a chunk (idempotent by start); returns (the new rows, contiguous stored_until).
-
-    Rows before ``stored_until`` are already stored: a resent or overlapping chunk keeps only its
-    new tail, so nothing is duplicated.
-    """
+def parse_samples(start_row: int, body: bytes) -> np.ndarray:
+    """The rows of a samples body (Invalid if it is not whole rows of float64)."""
     if start_row < 0:
         raise Invalid(("query", "start"), "must be >= 0")
     if len(body) % ROW_BYTES:
         raise Invalid(("body",), f"{len(body)} bytes is not a whole number of rows of {N_CHANNELS} float64")
-    rows = np.frombuffer(body, dtype="<f8").reshape(-1, N_CHANNELS)
+    return np.frombuffer(body, dtype="<f8").reshape(-1, N_CHANNELS)
+
+
+def store_samples(session: Session, run: Run, start_row: int, rows: np.ndarray) -> int:
+    """Store a chunk (idempotent by start); returns the contiguous ``stored_until``.
+
+    Rows before ``stored_until`` are already stored: a resent or overlapping chunk keeps only its
+    new tail, so nothing is duplicated.
+    """
     skip = max(0, run.stored_until - start_row)
     new = rows[skip:]
     start_row += skip
@@ -155,21 +158,29 @@ def store_samples(session: Session, run: Run, start_row: int, body: bytes) -> tu
         inserted = _insert_ignore(session, {"run_id": run.id, "start": start_row, "n": len(new),
                                             "data": new.tobytes()})
     now = utcnow()
+    alive = run.state == RunState.running.value
+    stored_until = run.stored_until
     if inserted:
-        cur = run.stored_until
-        for s, n in session.execute(select(RunSignalChunk.start, RunSignalChunk.n).where(
-                RunSignalChunk.run_id == run.id, RunSignalChunk.start >= cur).order_by(RunSignalChunk.start)):
-            if s > cur:
-                break
-            cur = max(cur, s + n)
-        session.execute(update(Run).where(Run.id == run.id).values(
-            n_stored=Run.n_stored + len(new), stored_until=cur,
-            last_heartbeat=now if run.state == RunState.running.value else Run.last_heartbeat))
-    elif run.state == RunState.running.value:
-        run.last_heartbeat = now
+        if start_row == run.stored_until and run.n_stored == run.stored_until:
+            stored_until = start_row + len(new)          # the usual case: no gap anywhere
+        else:
+            cur = run.stored_until
+            q = (select(RunSignalChunk.start, RunSignalChunk.n)
+                 .where(RunSignalChunk.run_id == run.id, RunSignalChunk.start >= cur)
+                 .order_by(RunSignalChunk.start))
+            for s, n in session.execute(q):
+                if s > cur:
+                    break
+                cur = max(cur, s + n)
+            stored_until = cur
+        values = {"n_stored": Run.n_stored + len(new), "stored_until": stored_until}
+        if alive:
+            values["last_heartbeat"] = now
+        session.execute(update(Run).where(Run.id == run.id).values(**values))
+    elif alive:
+        session.execute(update(Run).where(Run.id == run.id).values(last_heartbeat=now))
     session.commit()
-    session.refresh(run)
-    return (new if inserted else rows[:0]), start_row
+    return stored_until
 
 
 def finish(session: Session, run: Run, body, actor: str) -> Run:

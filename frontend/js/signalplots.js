@@ -239,8 +239,11 @@ export class SignalPlots {
         }
       }
       if (Object.keys(relayout).length) {
+        const t0 = performance.now();
         Plotly.relayout(d, relayout);
         this.syncGeom(p.id);
+        this.relayouts = (this.relayouts || 0) + 1;
+        this.relayoutMs = (this.relayoutMs || 0) + performance.now() - t0;
       }
       const ctx = ps.ctx;
       ctx.setTransform(dpr, 0, 0, dpr, 0, 0);

@@ -58,7 +58,7 @@ def test_schedule_a_run_and_watch_the_live_plots_grow(page, lab):
     assert page.input_value("select[name=rig]") == "virtual"
     assert "PGA" in page.inner_text("select[name=record]")
     page.select_option("select[name=mode]", "realtime")
-    page.fill("input[name=duration]", "12")
+    page.fill("input[name=duration]", "20")
     shot(page, "schedule")
     page.get_by_role("button", name="Queue experiment").click()
     page.wait_for_url("**/#/live/*")
@@ -66,7 +66,9 @@ def test_schedule_a_run_and_watch_the_live_plots_grow(page, lab):
     # the first run of a fresh engine may load/compile its kernels: wait on progress, generously
     page.wait_for_function(HAS_POINTS, timeout=SLOW)
     first = all_points(page)
-    assert page.evaluate("() => window.__qftlab.live.live"), "the page should draw live while the run runs"
+    assert page.evaluate("() => window.__qftlab.live.live"), (
+        "the page should draw live while the run runs", lab.run(run_id)["state"],
+        page.inner_text("#live-status"), page.inner_text("#live-stats"))
     # EVERY live plot gains points (the hysteresis and tracking plots too, although below the fold)
     wait_for(lambda: all(n > first[p] for p, n in all_points(page).items()), 120,
              f"every live plot to gain points (first {first}, now {all_points(page)})", interval=0.25)

@@ -9,6 +9,7 @@ from starlette.concurrency import run_in_threadpool
 from backend.api.deps import MAX_ID, EngineDep, HubDep, IdPath, SessionDep
 from backend.api.routes.runs import run_status
 from backend.crud import engines as crud
+from backend.models import RunState
 from backend.schemas.lab import (
     AbortAnswer,
     ClaimAnswer,
@@ -72,21 +73,24 @@ def start(request: Request, session: SessionDep, hub: HubDep, p: EngineDep, run_
 @router.post("/runs/{run_id}/samples", response_model=SamplesAnswer,
              openapi_extra={"requestBody": {"required": True, "content": {"application/octet-stream": {
                  "schema": {"type": "string", "format": "binary"}}}}})
-async def samples(request: Request, hub: HubDep, p: EngineDep, run_id: IdPath,
+async def samples(request: Request, p: EngineDep, run_id: IdPath,
                   start: int = Query(..., ge=0, le=MAX_ID, description="row index of the first row")):
     """Raw little-endian float64 rows (n x N_CHANNELS); idempotent by ``start``."""
     body = await request.body()
+    hub = request.app.state.hub
 
     def work():
         with request.app.state.sessionmaker() as session:
             run = crud.own_run(session, run_id, p.token.id)
-            new, at = crud.store_samples(session, run, start, body)
+            rows = crud.parse_samples(start, body)
+            if run.state == RunState.running.value:      # viewers first, then storage
+                hub.publish_samples(run_id, start, rows, run.spec.get("dt"))
             abort, reason = crud._abort_answer(run)
-            return new, at, run.stored_until, abort, reason, run.spec.get("dt")
+            stored_until = crud.store_samples(session, run, start, rows)
+            return stored_until, abort, reason
 
-    new, at, stored_until, abort, reason, dt = await run_in_threadpool(work)
+    stored_until, abort, reason = await run_in_threadpool(work)
     request.app.state.watchdog.touch(run_id)
-    hub.publish_samples(run_id, at, new, dt)
     return SamplesAnswer(abort=abort, reason=reason, stored_until=stored_until)
 
 

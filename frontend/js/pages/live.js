@@ -24,7 +24,7 @@ let st = null;
 function newState() {
   return {
     unsub: null, raf: 0, buf: null, plots: null, windowSec: 10, mode: "window",
-    lastDraw: 0, frames: 0, drawn: 0, partial: 0, dataFrames: 0, ticks: 0, t0: performance.now(), status: null,
+    lastDraw: 0, nextDue: 0, frames: 0, drawn: 0, partial: 0, dataFrames: 0, ticks: 0, t0: performance.now(), status: null,
     err: { n: 0, sq: 0, peak: 0, ref: 0 }, lastStats: 0, drawMs: 0, newRows: false,
     dirty: false, ended: false, final: false, run: null, telemetry: null, lastTelemetry: null,
   };
@@ -78,7 +78,7 @@ export async function render(root, route, session) {
     h("section", { class: "card" }, h("h2", {}, "Timing telemetry"), teleText, teleDiv));
   st.plots = new SignalPlots(plotRoot, { panels: panelsWanted || PANELS.map((p) => p.id), maxPoints: MAX_POINTS, onlyVisible: true });
   if (!["completed", "failed", "aborted", "cancelled"].includes(run.state)) st.plots.startLive();
-  st.els = { banner, stats, teleDiv, teleText, badge: root.querySelector("#live-badge") };
+  st.els = { banner, stats, teleDiv, teleText, abortBtn, badge: root.querySelector("#live-badge") };
   // measuring hooks (tests, benchmarks/bench_frontend.py): a "frame" is a render tick in which
   // every due live plot was actually redrawn (canvas stroked; synchronous, painted this frame)
   window.__qftlab.live = {
@@ -89,13 +89,18 @@ export async function render(root, route, session) {
     get live() { return !!(st && st.plots && st.plots.live); },
     get state() { return st && st.status ? st.status.state : null; },
     get reason() { return st && st.status ? st.status.reason : null; },
-    resetCounters() { if (st) { st.drawn = 0; st.partial = 0; st.dataFrames = 0; st.ticks = 0; st.drawMs = 0; st.t0 = performance.now(); } },
+    resetCounters() {
+      if (!st) return;
+      Object.assign(st, { drawn: 0, partial: 0, dataFrames: 0, ticks: 0, rafs: 0, drawMs: 0, t0: performance.now() });
+      if (st.plots) Object.assign(st.plots, { relayouts: 0, relayoutMs: 0 });
+    },
     get fps() { return st ? (1000 * st.drawn) / (performance.now() - st.t0) : 0; },
     get stats() {
       if (!st) return null;
       const el = performance.now() - st.t0;
       return { seconds: el / 1000, frames: st.drawn, partialFrames: st.partial, framesWithNewData: st.dataFrames, ticks: st.ticks,
-        fps: (1000 * st.drawn) / el, dataFps: (1000 * st.dataFrames) / el, meanDrawMs: st.drawn ? st.drawMs / st.drawn : null };
+        rafs: st.rafs, fps: (1000 * st.drawn) / el, dataFps: (1000 * st.dataFrames) / el, meanDrawMs: st.drawn ? st.drawMs / st.drawn : null,
+        relayouts: st.plots ? st.plots.relayouts || 0 : 0, relayoutMs: st.plots ? st.plots.relayoutMs || 0 : 0 };
     },
   };
   drawStatus({ state: run.state, progress: run.progress, step: run.step, n_steps: run.n_steps, reason: run.reason });
@@ -179,14 +184,18 @@ function drawStatus(msg) {
   st.els.banner.className = `banner ${cls}`;
   st.els.banner.textContent = text;
   st.els.badge.replaceChildren(badge(m.state));
+  if (st.els.abortBtn) st.els.abortBtn.disabled = final || m.state === "queued";
 }
 
 function frame(s, now) {
   if (s !== st) return;
   s.raf = requestAnimationFrame((t) => frame(s, t));
-  // cap at TARGET_FPS without halving the rate when the browser's own frame interval is just
-  // under the period (rAF at ~33 Hz under load must not give 15 fps): allow 25 % early
-  if (now - s.lastDraw < 750 / TARGET_FPS) return;
+  s.rafs = (s.rafs || 0) + 1;
+  // cap at TARGET_FPS on average (a due time advancing by the period) without halving the rate
+  // when the browser's own frame interval is irregular or just under the period (under load)
+  const period = 1000 / TARGET_FPS;
+  if (now < s.nextDue - 6) return;
+  s.nextDue = Math.max(s.nextDue + period, now); // falling behind: draw at the next tick
   s.lastDraw = now;
   s.ticks++;
   try {

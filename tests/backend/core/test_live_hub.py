@@ -48,3 +48,17 @@ def test_full_queue_drops_instead_of_blocking():
         assert q.qsize() == 2000 and hub.dropped == 100
 
     asyncio.run(main())
+
+
+def test_resent_rows_are_not_published_twice():
+    hub = LiveHub(rate_hz=200)
+
+    async def main():
+        q, *_ = hub.subscribe(3, 0.01)                   # decimation 1
+        hub.publish_samples(3, 0, np.zeros((40, 21)), 0.01)
+        hub.publish_samples(3, 0, np.zeros((40, 21)), 0.01)      # the same chunk again
+        hub.publish_samples(3, 20, np.ones((40, 21)), 0.01)      # overlapping: rows 40..59 are new
+        msgs = [json.loads(q.get_nowait()) for _ in range(q.qsize())]
+        assert [(m["start"], len(m["data"])) for m in msgs] == [(0, 40), (40, 20)]
+
+    asyncio.run(main())
