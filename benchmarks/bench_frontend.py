@@ -89,8 +89,7 @@ def main() -> int:
                     page.wait_for_selector("#engines-table")
                     loads.append(time.monotonic() - t0)
                 raf = page.evaluate(RAF_RATE)
-                # warm-up run first: the engine's first run compiles its numba kernels
-                lab.wait_state(lab.queue(duration=1), ("completed", "failed"), 300)
+                # (the lab fixture already ran a warm-up run: the engine's kernels are loaded)
                 run_id = lab.queue(mode="realtime", duration=60)
                 lab.wait_state(run_id, "running", 120)
                 results = []

@@ -86,8 +86,11 @@ def lab(tmp_path_factory):
         pytest.fail(f"{CHROMIUM} is missing: install Debian's chromium (.ci/run does)")
     home = tmp_path_factory.mktemp("qftlab-home")
     port = free_port()
+    # ENGINE_HEARTBEAT_TIMEOUT: on the shared, heavily loaded box an engine busy with its first run
+    # (kernel loading) missed the default 5 s and the run failed "engine heartbeat lost"
     env = {**os.environ, "QFTLAB_HOME": str(home), "FIRST_ADMIN_PASSWORD": ADMIN_PW, "SCRYPT_N": "16",
-           "PYTHONUNBUFFERED": "1"}
+           "PYTHONUNBUFFERED": "1",
+           "ENGINE_HEARTBEAT_TIMEOUT": os.environ.get("ENGINE_HEARTBEAT_TIMEOUT", "30")}
     lab = Lab(base=f"http://127.0.0.1:{port}")
     log = open(home / "processes.log", "w")  # noqa: SIM115 - closed at teardown
     qftlab = str(ROOT / ".venv" / "bin" / "qftlab")
@@ -117,6 +120,9 @@ def lab(tmp_path_factory):
                 return r.status_code == 200 and any(e["state"] == "online" for e in r.json()["data"])
 
         wait_for(engine_online, 60, "an online engine")
+        # warm-up: the engine's first run loads (or compiles) its numba kernels; do it before the tests
+        warm = lab.queue(duration=0.5)
+        lab.wait_state(warm, ("completed", "failed", "aborted"), 300)
         yield lab
     finally:
         for p in lab.procs:
@@ -167,6 +173,17 @@ def sign_in(page, lab, password=ADMIN_PW):
     page.get_by_role("button", name="Sign in").click()
 
 
+STRAY_TEXT = """() => { const out = [];
+  const w = document.createTreeWalker(document.body, NodeFilter.SHOW_TEXT);
+  for (let n = w.nextNode(); n; n = w.nextNode()) { const t = n.textContent.trim();
+    if (t === "null" || t === "undefined" || t === "NaN") out.push(t + " in <" + n.parentElement.tagName + "#"
+      + n.parentElement.id + ">"); }
+  return out; }"""
+
+
 def shot(page, name: str):
+    """Screenshot to artifacts/screenshots/NAME.png, after checking no stray null/undefined is printed."""
+    stray = page.evaluate(STRAY_TEXT)
+    assert not stray, f"{name}: stray text nodes {stray}"
     SHOTS.mkdir(parents=True, exist_ok=True)
     page.screenshot(path=str(SHOTS / f"{name}.png"), full_page=True)

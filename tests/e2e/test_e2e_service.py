@@ -99,7 +99,8 @@ def test_queue_follow_download_and_match_simulate(service, tmp_path):
 
 
 def test_engine_killed_mid_run_is_failed_with_every_sample_kept(tmp_path):
-    svc = Service(tmp_path, heartbeat_timeout=5.0)
+    # 10 s: on a loaded 2-core box a live realtime engine can go quiet for seconds
+    svc = Service(tmp_path, heartbeat_timeout=10.0)
     try:
         svc.start()
         run_id = _queue(svc, record="elcentro", controller="clipped-qft", duration=12.0, mode="realtime")
@@ -108,8 +109,8 @@ def test_engine_killed_mid_run_is_failed_with_every_sample_kept(tmp_path):
         os.kill(svc.engine.pid, signal.SIGKILL)
         svc.engine.wait(timeout=10)
         t_kill = time.monotonic()
-        run = wait_for(lambda: (r := svc.run(run_id))["state"] != "running" and r, 30, "the run to fail")
-        assert time.monotonic() - t_kill >= 4.0          # only after the heartbeat timeout (5 s)
+        run = wait_for(lambda: (r := svc.run(run_id))["state"] != "running" and r, 60, "the run to fail")
+        assert time.monotonic() - t_kill >= 8.0          # only after the heartbeat timeout (10 s)
         assert run["state"] == "failed" and run["reason"] == "engine heartbeat lost"
         _, data = _csv(svc, run_id)
         assert len(data) == run["stored_until"] > 1000

@@ -266,7 +266,7 @@ function drawStats(s) {
     h("dt", {}, "tracking error RMS"), h("dd", { id: "tracking-rms" }, rms === null ? "—" : `${fmt(rms * 1000, 3)} mm (${fmt(rel, 3)} % of peak desired)`),
     h("dt", {}, "tracking error peak"), h("dd", {}, s.err.n ? `${fmt(s.err.peak * 1000, 3)} mm` : "—"),
     h("dt", {}, "redraw rate"), h("dd", { id: "redraw-rate" }, `${fmt((1000 * s.drawn) / (performance.now() - s.t0), 3)} fps`),
-    h("dt", {}, "remaining"), h("dd", {}, m.progress > 0 && s.run.started_at ? fmtDuration(((Date.now() - parseTime(s.run.started_at)) / 1000) * (1 - m.progress) / m.progress) : "—"),
+    h("dt", {}, "remaining"), h("dd", {}, !s.ended && m.state === "running" && m.progress > 0 && s.run.started_at ? fmtDuration(((Date.now() - parseTime(s.run.started_at)) / 1000) * (1 - m.progress) / m.progress) : "—"),
   );
 }
 

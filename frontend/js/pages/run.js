@@ -37,7 +37,7 @@ export async function render(root, route) {
 
   root.append(
     h("h1", {}, "Run ", runLabel(run), " ", badge(run.state)),
-    reason,
+    ...(reason ? [reason] : []), // Element.append(null) would print "null"
     h("div", { class: "toolbar" },
       !final ? h("a", { class: "button primary", href: `#/live/${id}` }, "Watch live") : null,
       h("a", { class: "button", href: `#/compare?ids=${id}` }, "Compare with…")),
