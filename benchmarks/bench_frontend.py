@@ -92,6 +92,10 @@ def main() -> int:
                 # (the lab fixture already ran a warm-up run: the engine's kernels are loaded)
                 run_id = lab.queue(mode="realtime", duration=60)
                 lab.wait_state(run_id, "running", 120)
+                # the ceiling while the run runs (engine pacing + backend busy): rAF of a page without plots
+                page.goto(lab.base + "/#/admin")
+                page.wait_for_selector("#users-table")
+                raf_run = page.evaluate(RAF_RATE)
                 results = []
                 for panels in (PANELS, ALL_PANELS):
                     results.append(measure(page, lab, run_id, panels))
@@ -102,7 +106,7 @@ def main() -> int:
           f"{os.cpu_count()} CPUs")
     print(f"page load (dashboard, reload until tables filled): median {statistics.median(loads):.3f} s, "
           f"max {max(loads):.3f} s over {len(loads)} (target <= 1 s)")
-    print(f"bare rAF rate of an idle page: {raf:.1f} fps")
+    print(f"bare rAF rate of a page without plots: {raf:.1f} fps idle, {raf_run:.1f} fps during the run")
     for r in results:
         st = r["stats"]
         print(f"live redraw rate, {len(r['panels'].split(','))} plots ({r['panels']}): {st['fps']:.1f} fps "
