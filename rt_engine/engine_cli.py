@@ -104,6 +104,35 @@ def _run_local(args) -> int:
 
 
 # -- backend worker ----------------------------------------------------------------------------
+class _PreparingHeartbeat:
+    """Heartbeats for a claimed run while it is being prepared (record, parameters, envelope
+    check), so a slow preparation on a busy machine is not mistaken for a dead engine."""
+
+    def __init__(self, client, engine_id: int, run_id: int, period_s: float = 1.0):
+        self._args = (client, engine_id, run_id, period_s)
+        self._done = threading.Event()
+        self._thread = threading.Thread(target=self._beat, name=f"prep-heartbeat-{run_id}", daemon=True)
+
+    def _beat(self):
+        from rt_engine.engine_client import BackendError, BackendUnavailable
+
+        client, engine_id, run_id, period_s = self._args
+        while not self._done.wait(period_s):
+            try:
+                client.heartbeat(engine_id, run_id, 0.0, 0)
+            except (BackendUnavailable, BackendError):
+                pass
+
+    def __enter__(self):
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._done.set()
+        self._thread.join(timeout=5.0)
+        return False
+
+
 def execute_job(client, engine_id: int, job: dict, rigs: dict, work_dir: Path, rt=None, stop=None) -> dict:
     """Run one claimed job end to end and report it; returns the finish payload sent."""
     from rt_engine.engine import RunExecutor, prepare_run
@@ -113,13 +142,14 @@ def execute_job(client, engine_id: int, job: dict, rigs: dict, work_dir: Path, r
     run_id = int(job["run_id"])
     spec = job.get("spec") or {}
     try:
-        rec = job.get("record")
-        record = None
-        if rec:
-            record = GroundMotion(str(rec.get("name", "record")), rec["dt"], rec["accel_g"],
-                                  spec.get("scale", 0.4) if isinstance(spec, dict) else 0.4)
-        rig = _pick_rig(rigs, spec)
-        prep = prepare_run(spec, rig, record)
+        with _PreparingHeartbeat(client, engine_id, run_id):
+            rec = job.get("record")
+            record = None
+            if rec:
+                record = GroundMotion(str(rec.get("name", "record")), rec["dt"], rec["accel_g"],
+                                      spec.get("scale", 0.4) if isinstance(spec, dict) else 0.4)
+            rig = _pick_rig(rigs, spec)
+            prep = prepare_run(spec, rig, record)
     except (ValueError, KeyError, TypeError) as exc:
         payload = {"state": "failed", "reason": f"refused: {exc}", "trip_step": None, "n_samples": 0,
                    "indices": {}, "telemetry": {}}

@@ -42,7 +42,7 @@ class BackendClient:
         Attempts per call for connection errors and 5xx/429 (exponential backoff with jitter).
     """
 
-    def __init__(self, base_url: str, token: str, timeout_s: float = 2.0, retries: int = 3,
+    def __init__(self, base_url: str, token: str, timeout_s: float = 5.0, retries: int = 3,
                  backoff_s: float = 0.05):
         url = base_url.rstrip("/")
         if not url.startswith(("http://", "https://")):

@@ -67,6 +67,15 @@ def claim(session: Session, eng: Engine, actor: str) -> tuple[Run, Record] | Non
     """
     rigs = [r.name for r in eng.rigs]
     eng.last_seen = utcnow()
+    # A claim whose answer never reached the engine (a timed-out request, retried) must not
+    # orphan the run: a run this engine claimed but has not started is handed out again.
+    # The engine works one run at a time, so it only claims again once that run is done.
+    pending = session.scalar(select(Run).where(Run.engine_id == eng.id, Run.state == RunState.running.value,
+                                               Run.started_at.is_(None)).order_by(Run.id).limit(1))
+    if pending is not None:
+        pending.last_heartbeat = utcnow()
+        session.commit()
+        return pending, session.scalar(select(Record).where(Record.name == pending.record))
     q = (select(Run.id).where(Run.state == RunState.queued.value, Run.rig.in_(rigs))
          .order_by(Run.priority.desc(), Run.id).limit(1))
     pg = session.get_bind().dialect.name == "postgresql"

@@ -129,7 +129,8 @@ export function strokeTraces(ctx, w, h, traces) {
     ctx.beginPath();
     ctx.strokeStyle = t.color;
     ctx.lineWidth = t.width || 1.2;
-    ctx.setLineDash(t.dash || []);
+    if (t.dash) ctx.setLineDash(t.dash);
+    else ctx.setLineDash([]);
     let pen = false;
     for (let i = 0; i < t.n; i++) {
       const px = (t.x[i] * t.fx - ox) * sx;

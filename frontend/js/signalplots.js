@@ -16,6 +16,8 @@ export const PANELS = [
   { id: "track", title: "Actuator tracking (piston displacement)", x: "t", y: [["xp_des"], ["xp_cmd"], ["xp"], ["err", "y2"]], yTitle: axisTitle("piston displacement", "xp"), y2Title: axisTitle("tracking error", "err") },
 ];
 
+const LIVE_LINE_WIDTH = 1;
+
 export const NEEDED = ["t", "ag", "x1", "x2", "x3", "a1", "a2", "a3", "f_d", "f_des", "v_cmd", "u_f", "xp", "vp", "xp_des", "xp_cmd"];
 
 function column(cols, name) {
@@ -134,7 +136,12 @@ export class SignalPlots {
       lay.yaxis = { ...lay.yaxis, autorange: false, range: [-1, 1] };
       if (lay.yaxis2) lay.yaxis2 = { ...lay.yaxis2, autorange: false, range: [-1, 1] };
       // one off-range point per trace: Plotly leaves traces without data out of the legend
-      const traces = p.y.map((_, i) => ({ ...this.traceFor(p, i, [null], [null]), hoverinfo: "skip", hovertemplate: undefined }));
+      // live lines are 1 px and solid (Skia's hairline path; dashes and wider anti-aliased lines
+      // cost several times more to rasterise in software), so the legend shows them solid too
+      const traces = p.y.map((_, i) => {
+        const tr = this.traceFor(p, i, [null], [null]);
+        return { ...tr, line: { ...tr.line, width: LIVE_LINE_WIDTH, dash: "solid" }, hoverinfo: "skip", hovertemplate: undefined };
+      });
       const canvas = h("canvas", { class: "live-canvas", "aria-hidden": "true" });
       d.parentElement.append(canvas);
       const ps = { canvas, ctx: canvas.getContext("2d"), ranges: { x: lay.xaxis.range, y: lay.yaxis.range, y2: lay.yaxis2 ? lay.yaxis2.range : null },
@@ -251,7 +258,7 @@ export class SignalPlots {
       ps.points = strokeTraces(ctx, w, hh, series.map((s) => {
         const tr = d.data && d.data[s.i];
         return { x: s.x, y: s.y, n: s.n, fx, fy: display(s.name)[0], xr: ps.ranges.x, yr: ps.ranges[s.axis === "y2" ? "y2" : "y"] || [-1, 1],
-          color: tr ? tr.line.color : COLORS[s.i % COLORS.length], width: tr ? tr.line.width : 1.2, dash: s.axis === "y2" ? [2, 3] : [] };
+          color: tr ? tr.line.color : COLORS[s.i % COLORS.length], width: LIVE_LINE_WIDTH, dash: null };
       }));
       ps.pointsPerTrace = series.length ? Math.min(...series.map((s) => s.n)) : 0;
       ps.frames++;

@@ -86,6 +86,7 @@ export async function render(root, route, session) {
     get rows() { return st && st.buf ? st.buf.total : 0; },
     points: (panel) => (st && st.plots ? st.plots.points(panel || "ground") : 0),
     panelFrames: () => (st && st.plots ? st.plots.panelFrames() : {}),
+    visiblePanels: () => (st && st.plots ? [...st.plots.visible] : []),
     get live() { return !!(st && st.plots && st.plots.live); },
     get state() { return st && st.status ? st.status.state : null; },
     get reason() { return st && st.status ? st.status.reason : null; },
@@ -265,7 +266,7 @@ function drawStats(s) {
     h("dt", {}, "samples received"), h("dd", {}, `${b.total}${rowsPerStep ? ` (display-decimated, ${m.n_steps} steps in all)` : ""}`),
     h("dt", {}, "tracking error RMS"), h("dd", { id: "tracking-rms" }, rms === null ? "—" : `${fmt(rms * 1000, 3)} mm (${fmt(rel, 3)} % of peak desired)`),
     h("dt", {}, "tracking error peak"), h("dd", {}, s.err.n ? `${fmt(s.err.peak * 1000, 3)} mm` : "—"),
-    h("dt", {}, "redraw rate"), h("dd", { id: "redraw-rate" }, `${fmt((1000 * s.drawn) / (performance.now() - s.t0), 3)} fps`),
+    h("dt", {}, "redraw rate"), h("dd", { id: "redraw-rate" }, `${fmt((1000 * s.drawn) / (performance.now() - s.t0), 3)} fps (full frames since the page opened)`),
     h("dt", {}, "remaining"), h("dd", {}, !s.ended && m.state === "running" && m.progress > 0 && s.run.started_at ? fmtDuration(((Date.now() - parseTime(s.run.started_at)) / 1000) * (1 - m.progress) / m.progress) : "—"),
   );
 }

@@ -174,7 +174,7 @@ export async function render(root, route, session) {
       try {
         const v = await api.post("/experiments/check", spec());
         envelope.replaceChildren(h("div", { class: `banner ${v.ok ? "ok" : "error"}`, id: "envelope-verdict" },
-          v.ok ? "Envelope check passed: the predicted response stays inside the rig limits." : `Envelope check failed: ${(v.violations || []).map((x) => x.message || JSON.stringify(x)).join("; ") || v.reason || "limits exceeded"}`));
+          v.ok ? "Envelope check passed: the predicted response stays inside the rig limits." : `Envelope check failed: ${(v.violations || []).map((x) => (typeof x === "string" ? x : x.message || JSON.stringify(x))).join("; ") || v.reason || "limits exceeded"}`));
       } catch (e) {
         envelope.replaceChildren(h("div", { class: "banner error", id: "envelope-verdict" }, `Envelope check unavailable: ${e.message}`));
       }

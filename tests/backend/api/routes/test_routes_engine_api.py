@@ -26,6 +26,22 @@ def test_claim_returns_spec_and_record(client, operator, engine_headers, engine_
     assert run["state"] == "running" and run["engine_id"] == engine_id
 
 
+def test_lost_claim_answer_is_redelivered_not_orphaned(client, operator, engine_headers, engine_id):
+    """A claim whose answer never reached the engine (timed out, retried) hands the same run out
+    again until the engine starts it; a second queued run waits for the next claim."""
+    first, second = queue(client, operator)[0], queue(client, operator)[0]
+    claim = lambda: client.post("/api/v1/engine/claim", headers=engine_headers,  # noqa: E731
+                                json={"engine_id": engine_id})
+    assert claim().json()["run_id"] == first
+    again = claim()
+    assert again.status_code == 200 and again.json()["run_id"] == first
+    assert again.json()["record"]["name"] == "elcentro"
+    r = client.post(f"/api/v1/engine/runs/{first}/start", headers=engine_headers,
+                    json={"snapshot": {}, "n_steps": 10, "channels": list(CHANNEL_NAMES)})
+    assert r.status_code == 200
+    assert claim().json()["run_id"] == second          # once started, the next claim moves on
+
+
 def test_claim_only_for_the_engines_rigs(client, admin, operator, engine_id):
     queue(client, operator, rig="shake-table", mode="realtime")
     tok = client.post("/api/v1/engines/tokens", headers=admin, json={"name": "other"}).json()["token"]
