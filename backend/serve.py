@@ -76,6 +76,7 @@ def run(args) -> int:
     from backend.core.config import Settings
     from backend.main import create_app
     from qftlab.cli import CliError
+    from qftlab.proc import die_with_parent
 
     if not (0 <= args.port <= 65535):
         raise CliError(f"--port: must be 0..65535, got {args.port}")
@@ -113,10 +114,16 @@ def run(args) -> int:
             return
         rig_port = args.rig_port or _free_port(socket.SOCK_DGRAM)
         py = [sys.executable, "-m", "qftlab"]
-        children.append(subprocess.Popen(py + ["rig-emulator", "--port", str(rig_port)]))
+        # the children die with serve even if it is SIGKILLed (no orphan engine or emulator)
+        children.append(subprocess.Popen(py + ["rig-emulator", "--port", str(rig_port)],
+                                         preexec_fn=die_with_parent))
         children.append(subprocess.Popen(py + [
             "engine", "--backend", url, "--token-file", str(token_file), "--name", args.engine_name,
-            "--rig", f"virtual,emulator=network:127.0.0.1:{rig_port}", "--work-dir", str(home / "engine")]))
+            "--rig", f"virtual,emulator=network:127.0.0.1:{rig_port}", "--work-dir", str(home / "engine")],
+            preexec_fn=die_with_parent))
+        # PR_SET_PDEATHSIG follows the thread that forked: this one lives as long as the server
+        while not server.should_exit:
+            time.sleep(0.2)
 
     t = threading.Thread(target=start_children, daemon=True)
     t.start()

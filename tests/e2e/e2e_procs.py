@@ -12,6 +12,8 @@ from pathlib import Path
 
 import httpx
 
+from qftlab.proc import die_with_parent
+
 ROOT = Path(__file__).resolve().parents[2]
 PY = [sys.executable, "-m", "qftlab"]
 ADMIN_PW = "e2e-admin-password"
@@ -82,7 +84,7 @@ class Service:
 
     def _spawn(self, args):
         return subprocess.Popen(PY + args, cwd=self.home, env=self.env, stdout=subprocess.PIPE,
-                                stderr=subprocess.STDOUT, text=True)
+                                stderr=subprocess.STDOUT, text=True, preexec_fn=die_with_parent)
 
     def start_backend(self):
         self.backend = self._spawn(["serve", "--no-engine", "--port", str(self.port), "--home",

@@ -17,6 +17,7 @@ from urllib.parse import parse_qs, urlparse
 
 import numpy as np
 
+from qftlab.proc import die_with_parent
 from rt_engine.channels import N_CHANNELS
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -58,7 +59,8 @@ def start_emulator(port: int, watchdog_ms: float = 10.0, rt_priority: int | None
     extra = [] if rt_priority is None else ["--rt-priority", str(rt_priority)]
     args = ["rig-emulator", "--port", str(port), "--watchdog-ms", str(watchdog_ms), *extra]
     proc = subprocess.Popen(QFTLAB + args,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(), cwd=ROOT)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(), cwd=ROOT,
+                            preexec_fn=die_with_parent)
     wait_line(proc, f"listening on 127.0.0.1:{port}")
     return proc
 
@@ -67,7 +69,7 @@ def start_engine(args: list[str], cwd: Path | None = None) -> subprocess.Popen:
     """`qftlab engine ARGS` as a subprocess (stdout piped, text). For backend mode, follow with
     ``wait_line(proc, "engine registered as")``. Used by the end-to-end tests with the real backend."""
     return subprocess.Popen(QFTLAB + ["engine", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=_env(), cwd=cwd or ROOT)
+                            text=True, env=_env(), cwd=cwd or ROOT, preexec_fn=die_with_parent)
 
 
 def stop_process(proc: subprocess.Popen, timeout: float = 10.0) -> int:
