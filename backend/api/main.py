@@ -11,12 +11,13 @@ from backend.api.routes import (
     experiments,
     health,
     records,
+    rigs,
     runs,
     users,
 )
 from backend.api.ws import live
 
 api_router = APIRouter()
-for r in (auth, users, records, experiments, runs, designs, engines, engine_api, health, audit):
+for r in (auth, users, records, experiments, runs, designs, engines, rigs, engine_api, health, audit):
     api_router.include_router(r.router)
 api_router.include_router(live.router)

@@ -71,3 +71,14 @@ class Design(Base):
     controller_tf: Mapped[dict | None] = mapped_column(JSON, nullable=True)
     created_by: Mapped[int | None] = mapped_column(Integer, nullable=True)
     created_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow)
+
+
+class RigLimit(Base):
+    """Limits an admin sets for a rig name, applied to every run on that rig (tighter-of with the
+    experiment's own overrides; the engine still bounds both by the rig's hard limits)."""
+
+    __tablename__ = "rig_limits"
+    rig_name: Mapped[str] = mapped_column(String(100), primary_key=True)
+    limits: Mapped[dict] = mapped_column(JSON, default=dict)
+    updated_by: Mapped[str] = mapped_column(String(100), default="")
+    updated_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow)

@@ -154,3 +154,34 @@ class ClaimAnswer(BaseModel):
     run_id: int
     spec: dict
     record: ClaimRecord
+
+
+class RigLimitsUpdate(BaseModel):
+    """Lab-set limits of a rig (keys of rt_engine.safety.Limits: stroke_m, force_n, voltage_min,
+    voltage_max, velocity_mps, drift_m, timeout_steps)."""
+
+    model_config = ConfigDict(extra="forbid")
+    limits: dict[str, float]
+
+
+class RigLimitsPublic(BaseModel):
+    name: str
+    lab_limits: dict
+    updated_by: str | None = None
+    updated_at: datetime | None = None
+
+
+class RigInfo(BaseModel):
+    name: str
+    kind: str | None
+    hardware: bool | None
+    engine_ids: list[int]
+    hard_limits: dict
+    lab_limits: dict
+    updated_by: str | None = None
+    updated_at: datetime | None = None
+
+
+class RigsPublic(BaseModel):
+    data: list[RigInfo]
+    count: int

@@ -211,6 +211,17 @@ def test_admin_page_lists_users_rigs_and_audit(page, lab):
     page.wait_for_selector("#audit-table")
     assert "auth.login" in page.inner_text("#audit-table")
     assert "virtual" in page.inner_text("#rigs")
+    # lab limits: a bad value is explained beside its field, a good one is stored and audited
+    form = page.locator("form.lab-limits[data-rig=virtual]")
+    page.locator("#rigs details.rig", has=form).locator("summary").click()
+    page.allowed_status = {422}   # the deliberate bad value below
+    form.locator("input[name='limits.force_n']").fill("-5")
+    form.locator("button[type=submit]").click()
+    page.wait_for_selector("form.lab-limits[data-rig=virtual] .field[data-field='limits.force_n'] "
+                           ".field-error:not(:empty)")
+    form.locator("input[name='limits.force_n']").fill("2500")
+    form.locator("button[type=submit]").click()
+    page.wait_for_selector("#audit-table:has-text('rig.limits.set')", timeout=SLOW)
     shot(page, "admin")
 
 

@@ -9,6 +9,7 @@ from starlette.concurrency import run_in_threadpool
 from backend.api.deps import MAX_ID, EngineDep, HubDep, IdPath, SessionDep
 from backend.api.routes.runs import run_status
 from backend.crud import engines as crud
+from backend.crud.rigs import merged_limits
 from backend.models import RunState
 from backend.schemas.lab import (
     AbortAnswer,
@@ -45,7 +46,10 @@ def claim(request: Request, session: SessionDep, p: EngineDep, body: EngineClaim
         return Response(status_code=204)
     run, rec = got
     request.app.state.watchdog.touch(run.id)
-    return ClaimAnswer(run_id=run.id, spec=run.spec,
+    # the lab's own limits for this rig tighten the experiment's (the engine bounds both by the
+    # rig's hard limits); the stored spec stays as the user queued it
+    spec = {**run.spec, "limits": merged_limits(session, run.rig, run.spec.get("limits"))}
+    return ClaimAnswer(run_id=run.id, spec=spec,
                        record=ClaimRecord(name=rec.name, dt=rec.dt,
                                           accel_g=np.frombuffer(rec.accel_g, dtype="<f8").tolist()))
 

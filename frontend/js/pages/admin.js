@@ -130,7 +130,38 @@ async function drawRigs() {
       Object.keys(r.limits || {}).length
         ? h("table", {}, h("thead", {}, h("tr", {}, h("th", {}, "limit"), h("th", { class: "num" }, "value"))),
           h("tbody", {}, Object.entries(r.limits).map(([k, v]) => h("tr", {}, h("td", {}, k.replaceAll("_", " ")), h("td", { class: "num" }, typeof v === "number" ? fmt(v, 4) : JSON.stringify(v))))))
-        : h("p", { class: "muted" }, "no limits advertised"))))));
+        : h("p", { class: "muted" }, "no limits advertised"))))),
+    h("h3", {}, "Lab limits per rig"),
+    h("p", { class: "muted" }, "Applied to every run on the rig (the tighter of these and the experiment's own); the engine still bounds both by the rig's hard limits."),
+    ...(api.listOf(await api.get("/rigs")).data.map(labLimitsForm)));
+}
+
+const LIMIT_FIELDS = [["stroke_m", "stroke ± [m]"], ["force_n", "damper force [N]"], ["velocity_mps", "piston velocity [m/s]"],
+  ["drift_m", "structure drift [m]"], ["voltage_min", "voltage min [V]"], ["voltage_max", "voltage max [V]"], ["timeout_steps", "measurement timeout [steps]"]];
+
+function labLimitsForm(rig) {
+  const inputs = LIMIT_FIELDS.map(([key, label]) => {
+    const f = field(label, h("input", { type: "number", step: "any", value: rig.lab_limits?.[key] ?? "", placeholder: rig.hard_limits?.[key] ?? "" }), { name: `limits.${key}` });
+    return [key, f];
+  });
+  const form = h("form", { class: "lab-limits", "data-rig": rig.name }, ...inputs.map(([, f]) => f.wrap),
+    h("button", { type: "submit" }, `Save limits of ${rig.name}`), " ",
+    h("button", { type: "button", class: "secondary", onclick: async () => {
+      try { await api.del(`/rigs/${encodeURIComponent(rig.name)}/limits`); toast(`lab limits of ${rig.name} cleared`); drawRigs(); drawAudit(); } catch (e) { toast(e.message, "error"); }
+    } }, "Clear"));
+  form.addEventListener("submit", async (ev) => {
+    ev.preventDefault();
+    const limits = {};
+    for (const [key, f] of inputs) if (f.input.value !== "") limits[key] = Number(f.input.value);
+    try {
+      await api.put(`/rigs/${encodeURIComponent(rig.name)}/limits`, { limits });
+      toast(`lab limits of ${rig.name} saved`);
+      drawRigs(); drawAudit();
+    } catch (e) {
+      showFieldErrors(form, e.status === 422 ? e.fieldErrors() : { [`limits.${LIMIT_FIELDS[0][0]}`]: e.message });
+    }
+  });
+  return h("details", { class: "rig" }, h("summary", {}, `${rig.name}${rig.updated_by ? ` — set by ${rig.updated_by}` : ""}`), form);
 }
 
 const auditState = { action: "", skip: 0 };

@@ -1,0 +1,58 @@
+"""Rigs and lab-set limits: admins set them, every run on the rig gets them (tighter of)."""
+
+from __future__ import annotations
+
+from bt_utils import queue
+
+
+def test_rigs_list_what_engines_advertise(client, viewer, engine_id):
+    r = client.get("/api/v1/rigs", headers=viewer)
+    assert r.status_code == 200
+    names = {x["name"]: x for x in r.json()["data"]}
+    assert "virtual" in names and engine_id in names["virtual"]["engine_ids"]
+    assert names["virtual"]["lab_limits"] == {}
+
+
+def test_admin_sets_limits_and_claims_get_the_tighter_of_both(client, admin, operator, engine_headers,
+                                                              engine_id):
+    r = client.put("/api/v1/rigs/virtual/limits", headers=admin,
+                   json={"limits": {"stroke_m": 0.008, "force_n": 2500, "voltage_min": 0.5}})
+    assert r.status_code == 200, r.text
+    assert r.json()["lab_limits"] == {"force_n": 2500, "stroke_m": 0.008, "voltage_min": 0.5}
+    # the experiment asks for a looser stroke, a tighter force and its own drift limit
+    queue(client, operator, limits={"stroke_m": 0.012, "force_n": 2000, "drift_m": 0.05, "voltage_min": 0.2})
+    spec = client.post("/api/v1/engine/claim", headers=engine_headers,
+                       json={"engine_id": engine_id}).json()["spec"]
+    assert spec["limits"] == {"stroke_m": 0.008, "force_n": 2000, "drift_m": 0.05, "voltage_min": 0.5}
+    listed = {x["name"]: x for x in client.get("/api/v1/rigs", headers=operator).json()["data"]}
+    assert listed["virtual"]["lab_limits"]["stroke_m"] == 0.008 and listed["virtual"]["updated_by"]
+    audit = client.get("/api/v1/audit", headers=admin).json()["data"]
+    assert any(a["action"] == "rig.limits.set" and a["target"] == "rig:virtual" for a in audit)
+
+
+def test_deleting_limits_restores_the_experiments_own(client, admin, operator, engine_headers, engine_id):
+    assert client.put("/api/v1/rigs/virtual/limits", headers=admin,
+                      json={"limits": {"force_n": 1000}}).status_code == 200
+    assert client.delete("/api/v1/rigs/virtual/limits", headers=admin).status_code == 204
+    assert client.delete("/api/v1/rigs/virtual/limits", headers=admin).status_code == 404
+    queue(client, operator, limits={"force_n": 2000})
+    spec = client.post("/api/v1/engine/claim", headers=engine_headers,
+                       json={"engine_id": engine_id}).json()["spec"]
+    assert spec["limits"] == {"force_n": 2000}
+
+
+def test_bad_limits_are_422_naming_the_field(client, admin):
+    for body, field in (({"limits": {"stroke_m": -1}}, "stroke_m"),
+                        ({"limits": {"warp_factor": 9}}, "warp_factor"),
+                        ({"limits": {"force_n": "lots"}}, "force_n")):
+        r = client.put("/api/v1/rigs/virtual/limits", headers=admin, json=body)
+        assert r.status_code == 422, r.text
+        assert field in r.json()["detail"], r.json()
+    # nothing half-stored
+    assert all(x["lab_limits"] == {} for x in client.get("/api/v1/rigs", headers=admin).json()["data"])
+
+
+def test_only_admins_set_limits(client, operator, viewer):
+    for h in (operator, viewer, {}):
+        r = client.put("/api/v1/rigs/virtual/limits", headers=h, json={"limits": {"force_n": 1000}})
+        assert r.status_code in (401, 403)
