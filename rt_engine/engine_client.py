@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import random
 import time
+import uuid
 
 import httpx
 
@@ -51,6 +52,7 @@ class BackendClient:
             url += "/api/v1"
         self.base = url + "/engine"
         self.retries, self.backoff = max(1, int(retries)), float(backoff_s)
+        self._claim_key: str | None = None
         self.http = httpx.Client(timeout=timeout_s, headers={"Authorization": f"Bearer {token.strip()}"})
 
     def close(self):
@@ -99,7 +101,13 @@ class BackendClient:
         return int(ans["engine_id"])
 
     def claim(self, engine_id: int) -> dict | None:
-        return self.call("POST", "/claim", json={"engine_id": engine_id})
+        # one idempotency key per claim until an answer arrives: if a request times out after the
+        # backend committed the claim, the retry (now or at the next poll) gets the same run back
+        if self._claim_key is None:
+            self._claim_key = uuid.uuid4().hex
+        ans = self.call("POST", "/claim", json={"engine_id": engine_id, "claim_key": self._claim_key})
+        self._claim_key = None
+        return ans
 
     def heartbeat(self, engine_id: int, run_id: int | None, progress: float, step: int) -> dict:
         return self.call("POST", "/heartbeat", json={"engine_id": engine_id, "run_id": run_id,

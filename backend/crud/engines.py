@@ -59,7 +59,8 @@ def own_run(session: Session, run_id: int, token_id: int) -> Run:
     return run
 
 
-def claim(session: Session, eng: Engine, actor: str) -> tuple[Run, Record] | None:
+def claim(session: Session, eng: Engine, actor: str,
+          claim_key: str | None = None) -> tuple[Run, Record] | None:
     """Take the next queued run for one of the engine's rigs (priority desc, id asc), or None.
 
     Postgres: ``SELECT ... FOR UPDATE SKIP LOCKED`` so concurrent engines skip each other's rows.
@@ -67,15 +68,15 @@ def claim(session: Session, eng: Engine, actor: str) -> tuple[Run, Record] | Non
     """
     rigs = [r.name for r in eng.rigs]
     eng.last_seen = utcnow()
-    # A claim whose answer never reached the engine (a timed-out request, retried) must not
-    # orphan the run: a run this engine claimed but has not started is handed out again.
-    # The engine works one run at a time, so it only claims again once that run is done.
-    pending = session.scalar(select(Run).where(Run.engine_id == eng.id, Run.state == RunState.running.value,
-                                               Run.started_at.is_(None)).order_by(Run.id).limit(1))
-    if pending is not None:
-        pending.last_heartbeat = utcnow()
-        session.commit()
-        return pending, session.scalar(select(Record).where(Record.name == pending.record))
+    # A claim whose answer never reached the engine (a timed-out request, retried with the same
+    # key) must not orphan the run: the run claimed under that key is handed out again.
+    if claim_key:
+        again = session.scalar(select(Run).where(Run.engine_id == eng.id, Run.claim_key == claim_key,
+                                                 Run.state == RunState.running.value).limit(1))
+        if again is not None:
+            again.last_heartbeat = utcnow()
+            session.commit()
+            return again, session.scalar(select(Record).where(Record.name == again.record))
     q = (select(Run.id).where(Run.state == RunState.queued.value, Run.rig.in_(rigs))
          .order_by(Run.priority.desc(), Run.id).limit(1))
     pg = session.get_bind().dialect.name == "postgresql"
@@ -87,7 +88,7 @@ def claim(session: Session, eng: Engine, actor: str) -> tuple[Run, Record] | Non
         now = utcnow()
         res = session.execute(update(Run).where(Run.id == run_id, Run.state == RunState.queued.value)
                               .values(state=RunState.running.value, engine_id=eng.id, claimed_at=now,
-                                      last_heartbeat=now))
+                                      last_heartbeat=now, claim_key=claim_key))
         if res.rowcount == 1:
             break
         session.rollback()

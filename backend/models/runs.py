@@ -57,6 +57,8 @@ class Run(Base):
     created_by: Mapped[int | None] = mapped_column(Integer, nullable=True)
     created_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow)
     claimed_at: Mapped[datetime | None] = mapped_column(DateTime, nullable=True)
+    # the engine's idempotency key of the claim request (a retried claim gets the same run back)
+    claim_key: Mapped[str | None] = mapped_column(String(64), nullable=True)
     started_at: Mapped[datetime | None] = mapped_column(DateTime, nullable=True)
     finished_at: Mapped[datetime | None] = mapped_column(DateTime, nullable=True)
     last_heartbeat: Mapped[datetime | None] = mapped_column(DateTime, nullable=True)

@@ -111,6 +111,9 @@ MAX_INT = 2**31 - 1
 
 class EngineClaim(BaseModel):
     engine_id: int = Field(ge=1, le=MAX_INT)
+    # the engine keeps the same key until it gets an answer: a retried claim whose first answer
+    # was lost returns the same run instead of orphaning it
+    claim_key: str | None = Field(default=None, min_length=8, max_length=64, pattern=r"^[A-Za-z0-9_-]+$")
 
 
 class EngineHeartbeat(BaseModel):

@@ -1,4 +1,4 @@
-"""lab-set rig limits
+"""lab-set rig limits; idempotency key of engine claims
 
 Revision ID: 0002
 Revises: 0001
@@ -21,7 +21,11 @@ def upgrade() -> None:
     sa.Column('updated_at', sa.DateTime(), nullable=False),
     sa.PrimaryKeyConstraint('rig_name', name=op.f('pk_rig_limits'))
     )
+    with op.batch_alter_table('runs', schema=None) as batch_op:
+        batch_op.add_column(sa.Column('claim_key', sa.String(length=64), nullable=True))
 
 
 def downgrade() -> None:
+    with op.batch_alter_table('runs', schema=None) as batch_op:
+        batch_op.drop_column('claim_key')
     op.drop_table('rig_limits')

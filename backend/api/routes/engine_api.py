@@ -41,7 +41,7 @@ def register(session: SessionDep, p: EngineDep, body: EngineRegister):
 @router.post("/claim", response_model=ClaimAnswer, responses={204: {"description": "nothing to run"}})
 def claim(request: Request, session: SessionDep, p: EngineDep, body: EngineClaim):
     eng = crud.own_engine(session, body.engine_id, p.token.id)
-    got = crud.claim(session, eng, _actor(p, eng))
+    got = crud.claim(session, eng, _actor(p, eng), body.claim_key)
     if got is None:
         return Response(status_code=204)
     run, rec = got

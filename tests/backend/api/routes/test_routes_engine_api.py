@@ -26,20 +26,22 @@ def test_claim_returns_spec_and_record(client, operator, engine_headers, engine_
     assert run["state"] == "running" and run["engine_id"] == engine_id
 
 
-def test_lost_claim_answer_is_redelivered_not_orphaned(client, operator, engine_headers, engine_id):
-    """A claim whose answer never reached the engine (timed out, retried) hands the same run out
-    again until the engine starts it; a second queued run waits for the next claim."""
+def test_retried_claim_with_the_same_key_gets_the_same_run(client, operator, engine_headers, engine_id):
+    """A claim whose answer never reached the engine (timed out) is retried with the same key and
+    hands out the same run again instead of orphaning it; a new key claims the next run."""
     first, second = queue(client, operator)[0], queue(client, operator)[0]
-    claim = lambda: client.post("/api/v1/engine/claim", headers=engine_headers,  # noqa: E731
-                                json={"engine_id": engine_id})
-    assert claim().json()["run_id"] == first
-    again = claim()
+
+    def claim(key=None):
+        body = {"engine_id": engine_id} | ({"claim_key": key} if key else {})
+        return client.post("/api/v1/engine/claim", headers=engine_headers, json=body)
+
+    assert claim("k" * 16).json()["run_id"] == first
+    again = claim("k" * 16)
     assert again.status_code == 200 and again.json()["run_id"] == first
     assert again.json()["record"]["name"] == "elcentro"
-    r = client.post(f"/api/v1/engine/runs/{first}/start", headers=engine_headers,
-                    json={"snapshot": {}, "n_steps": 10, "channels": list(CHANNEL_NAMES)})
-    assert r.status_code == 200
-    assert claim().json()["run_id"] == second          # once started, the next claim moves on
+    assert claim("n" * 16).json()["run_id"] == second     # a new key: the next queued run
+    assert claim("z" * 16).status_code == 204
+    assert claim("bad key!").status_code == 422           # keys are checked
 
 
 def test_claim_only_for_the_engines_rigs(client, admin, operator, engine_id):
