@@ -27,6 +27,10 @@ def live_points(page, panel="ground") -> int:
     return page.evaluate(f"() => window.__qftlab.live ? window.__qftlab.live.points('{panel}') : 0")
 
 
+def _frames(page) -> dict:
+    return page.evaluate("() => window.__qftlab.live.panelFrames()") or {}
+
+
 def all_points(page) -> dict:
     return {p: live_points(page, p) for p in LIVE_PANELS}
 
@@ -72,7 +76,12 @@ def test_schedule_a_run_and_watch_the_live_plots_grow(page, lab):
     # EVERY live plot gains points (the hysteresis and tracking plots too, although below the fold)
     wait_for(lambda: all(n > first[p] for p, n in all_points(page).items()), 120,
              f"every live plot to gain points (first {first}, now {all_points(page)})", interval=0.25)
-    frames = page.evaluate("() => window.__qftlab.live.panelFrames()")
+    # every panel is redrawn repeatedly while live (off-screen ones every 8th frame): wait for it
+    # rather than sampling once, which on a slow machine can come after only a frame or two
+    wait_for(lambda: not page.evaluate("() => window.__qftlab.live.live")
+             or all(_frames(page).get(p, 0) > 1 for p in LIVE_PANELS), 60,
+             "every live panel redrawn more than once", interval=0.25)
+    frames = _frames(page)
     assert page.inner_text("#conn") in ("live", "ended")
     shot(page, "live")
     lab.wait_state(run_id, "completed", 240)
