@@ -16,6 +16,7 @@ from rt_engine.control.laws import CONTROLLERS, LawParams
 from rt_engine.model.actuator import ActuatorParams, state_space_blocks
 from rt_engine.model.building import K_SCALE, Building
 from rt_engine.model.damper import S_F_DEFAULT, S_L_DEFAULT, BoucWenParams
+from rt_engine.model.fields import checked_kwargs
 
 __all__ = [
     "ParamsError", "Realism", "SimulationParams", "LawParams", "INTEGRATORS", "rk4_step_limit",
@@ -102,12 +103,7 @@ class Realism:
     @classmethod
     def from_dict(cls, d: dict) -> Realism:
         """Inverse of :meth:`to_dict`."""
-        if not isinstance(d, dict):
-            raise ParamsError(f"realism: must be an object, got {d!r}")
-        unknown = set(d) - {f.name for f in fields(cls)}
-        if unknown:
-            raise ParamsError(f"realism: unknown field(s) {sorted(unknown)}")
-        return cls(**d)
+        return cls(**checked_kwargs(cls, d, "realism", ParamsError))
 
 
 def _rk4_amp(z: complex) -> float:

@@ -7,12 +7,13 @@ The laws are numba-compiled scalar functions called once per loop step by the st
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 
 import numpy as np
 from numba import njit
 
 from rt_engine.control import paper
+from rt_engine.model.fields import checked_kwargs
 
 __all__ = [
     "LawError", "LawParams", "CONTROLLERS", "LAW_CODES", "clipped_voltage", "model_voltage",
@@ -82,12 +83,7 @@ class LawParams:
     @classmethod
     def from_dict(cls, d: dict) -> LawParams:
         """Inverse of :meth:`to_dict`; missing keys take the defaults."""
-        if not isinstance(d, dict):
-            raise LawError(f"law: must be an object, got {d!r}")
-        unknown = set(d) - {f.name for f in fields(cls)}
-        if unknown:
-            raise LawError(f"law: unknown field(s) {sorted(unknown)}")
-        return cls(**d)
+        return cls(**checked_kwargs(cls, d, "law", LawError))
 
 
 @njit(cache=True)

@@ -15,6 +15,8 @@ import control
 import numpy as np
 from scipy import linalg, signal
 
+from rt_engine.model.fields import checked_kwargs
+
 __all__ = ["ActuatorError", "ActuatorParams", "transfer_functions", "state_space_blocks", "BLOCK_NAMES"]
 
 BLOCK_NAMES = ("ff_V0", "ff_Vmax", "xu_V0", "xu_Vmax")
@@ -68,10 +70,7 @@ class ActuatorParams:
     @classmethod
     def from_dict(cls, d: dict) -> ActuatorParams:
         """Inverse of :meth:`to_dict`; unknown keys raise :class:`ActuatorError`."""
-        unknown = set(d) - {f.name for f in fields(cls)}
-        if unknown:
-            raise ActuatorError(f"actuator: unknown field(s) {sorted(unknown)}")
-        return cls(**d)
+        return cls(**checked_kwargs(cls, d, "actuator", ActuatorError))
 
 
 def _polys(p: ActuatorParams) -> dict[str, tuple[np.ndarray, np.ndarray]]:

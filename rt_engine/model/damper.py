@@ -12,6 +12,8 @@ from dataclasses import asdict, dataclass, fields
 import numpy as np
 from numba import njit
 
+from rt_engine.model.fields import checked_kwargs
+
 __all__ = [
     "DamperError", "BoucWenParams", "z_bound", "bw_force", "bw_zdot", "filter_udot",
     "drive_damper", "S_L_DEFAULT", "S_F_DEFAULT",
@@ -70,10 +72,7 @@ class BoucWenParams:
     @classmethod
     def from_dict(cls, d: dict) -> BoucWenParams:
         """Inverse of :meth:`to_dict`; unknown keys raise :class:`DamperError`."""
-        unknown = set(d) - {f.name for f in fields(cls)}
-        if unknown:
-            raise DamperError(f"damper: unknown field(s) {sorted(unknown)}")
-        return cls(**d)
+        return cls(**checked_kwargs(cls, d, "damper", DamperError))
 
     def as_array(self) -> np.ndarray:
         """Flat float64 vector in field order (the kernel's layout, see ``hybrid``)."""
