@@ -1,6 +1,8 @@
 """Engine timing benchmark: paced 2 kHz runs with samples streamed to a local HTTP sink.
 
-1. virtual rig, realtime, N s: missed deadlines, lateness and compute percentiles;
+1. virtual rig, realtime, N s: missed deadlines, lateness and compute percentiles -- with the
+   loop in its own process (the engine's default) and, for comparison in the same run, as a thread
+   beside the writer and sender (``--no-thread``: skip that one);
 2. rig emulator over loopback UDP, realtime, N s: the same plus round-trip percentiles.
 
 Baselines measured in the same run: a bare paced loop doing nothing (the machine's own
@@ -17,6 +19,7 @@ SCHED_FIFO 70 (if permitted).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import socket
@@ -167,6 +170,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--rt", action="store_true")
+    ap.add_argument("--no-thread", action="store_true", help="skip the loop-as-a-thread comparison")
     ap.add_argument("--sink", type=int, help=argparse.SUPPRESS)
     ap.add_argument("--echo", type=int, help=argparse.SUPPRESS)
     a = ap.parse_args()
@@ -195,18 +199,24 @@ def main() -> int:
         print(f"baseline bare paced loop ({base_s:g} s): lateness {pct(bl)}; "
               f"missed {int((bl > 500_000).sum())}")
 
-        res, tel, wall, n = paced_run(VirtualRig(), a.seconds, sink_port, rt)
-        late, comp = tel.late_ns[:n], tel.compute_ns[:n]
-        missed = int((late > tel.ts_ns).sum())
-        p99 = np.percentile(late, 99) / 1e3
-        print(f"virtual rig, streamed: {res.state.value}, {n} steps in {wall:.1f} s; "
-              f"missed deadlines {missed}")
-        print(f"  lateness {pct(late)}")
-        print(f"  compute  {pct(comp)}")
-        print(f"  p99 lateness / baseline p99: {p99 / max(np.percentile(bl, 99) / 1e3, 1e-3):.2f}; "
-              f"target p99 <= 50 us: {'met' if p99 <= 50 else 'NOT met'}; "
-              f"0 missed: {'met' if missed == 0 else 'NOT met'}")
-        print(f"  rt applied: {res.telemetry['rt']}; upload errors {res.telemetry['upload_errors']}")
+        p99s = {}
+        for iso in ("process",) if a.no_thread else ("process", "thread"):
+            rti = dataclasses.replace(rt, isolation=iso)
+            res, tel, wall, n = paced_run(VirtualRig(), a.seconds, sink_port, rti)
+            late, comp = tel.late_ns[:n], tel.compute_ns[:n]
+            missed = int((late > tel.ts_ns).sum())
+            p99 = p99s[iso] = np.percentile(late, 99) / 1e3
+            print(f"virtual rig, streamed, loop in a {iso}: {res.state.value}, {n} steps in {wall:.1f} s; "
+                  f"missed deadlines {missed}")
+            print(f"  lateness {pct(late)}")
+            print(f"  compute  {pct(comp)}")
+            print(f"  p99 lateness / baseline p99: {p99 / max(np.percentile(bl, 99) / 1e3, 1e-3):.2f}; "
+                  f"target p99 <= 50 us: {'met' if p99 <= 50 else 'NOT met'}; "
+                  f"0 missed: {'met' if missed == 0 else 'NOT met'}")
+            print(f"  rt applied: {res.telemetry['rt']}; upload errors {res.telemetry['upload_errors']}")
+        if "thread" in p99s:
+            ratio = p99s["process"] / max(p99s["thread"], 1e-3)
+            print(f"  p99 lateness, loop process / loop thread: {ratio:.2f}")
 
         echo_port = _free_port()
         procs.append(_spawn("echo", echo_port, side_cpu, side_prio))

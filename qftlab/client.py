@@ -67,6 +67,11 @@ class Client:
         """Queue an experiment (contracts.md §2, optionally with ``batch``); returns the run ids."""
         return self._req("POST", "/experiments", json=spec).json()["run_ids"]
 
+    def check(self, spec: dict) -> dict:
+        """The pre-run envelope check of a spec without queueing it (``POST /experiments/check``):
+        ``{ok, queueable, rig, hardware, limits, peaks, violations, runs}``."""
+        return self._req("POST", "/experiments/check", json=spec).json()
+
     def run(self, run_id: int) -> dict:
         return self._req("GET", f"/runs/{run_id}").json()
 

@@ -1,16 +1,19 @@
 """The run executor: one experiment on one rig, paced or fast, with safety and telemetry.
 
-Threads of a run:
+Parts of a run:
 
-- **loop** (``_loop``): the fixed-step loop. Absolute deadlines ``t0 + (k-1)*Ts`` on
-  ``time.monotonic_ns`` (sleep, then spin the last ``spin_us``); ``rig.step`` writes the sample
-  row straight into a preallocated slot of a bounded ring; the safety monitor checks it; the
-  e-stop event is checked every step. No I/O (besides the rig's own), no logging.
+- **loop** (``_loop``): the fixed-step loop. A paced (realtime) run's loop runs in a forked child
+  process of its own (``RtOptions.isolation = "process"``, `rt_engine.loop_process`) so it never
+  waits for the interpreter lock the writer and sender hold; the ring and the control words
+  (head, tail, e-stop) are shared memory. A fast run's loop is a thread. Absolute deadlines
+  ``t0 + (k-1)*Ts`` on ``time.monotonic_ns`` (sleep, then spin the last ``spin_us``);
+  ``rig.step`` writes the sample row straight into a preallocated slot of a bounded ring; the
+  safety monitor checks it; the e-stop word is checked every step. No I/O (besides the rig's own), no logging.
 - **writer** (``_writer``): every 20 ms drains the ring to the run's spill file (raw float64
   rows, append only) -- so every sample is on local disk whatever the backend does.
 - **sender** (``_sender``, backend runs only): uploads the spill file's rows to the backend in
   chunks from ``stored_until`` (idempotent by ``start``), heartbeats, and turns an abort answer
-  into the e-stop event. A slow or absent backend only makes the upload lag.
+  into the e-stop word. A slow or absent backend only makes the upload lag.
 
 The same executor serves ``qftlab engine --run`` (no uploader) and backend-driven runs.
 """
@@ -33,140 +36,17 @@ from pathlib import Path
 import numpy as np
 
 from rt_engine.channels import CHANNEL_NAMES, N_CHANNELS, csv_header
+from rt_engine.loop_process import ESTOP, HEAD, TAIL, SharedBlock, run_forked
 from rt_engine.rigs.base import Rig, RigSetup, RigTrip
-from rt_engine.safety import EnvelopeError, Limits, SafetyMonitor, Trip, envelope_violations
+from rt_engine.safety import SafetyMonitor, Trip
+from rt_engine.spec import MAX_DURATION_S, MODES, SPEC_KEYS, PreparedRun, SpecError, predict, prepare_run
 from rt_engine.telemetry import StepTelemetry
 
 __all__ = ["RunState", "RtOptions", "RunResult", "RunExecutor", "apply_rt", "SpecError", "PreparedRun",
-           "prepare_run", "predict", "MODES"]
+           "prepare_run", "predict", "MODES", "SPEC_KEYS", "MAX_DURATION_S"]   # spec names re-exported
 
 ROW_BYTES = N_CHANNELS * 8
 CHUNK_S = 0.020
-MODES = ("fast", "realtime")
-SPEC_KEYS = {"record", "scale", "controller", "controller_tf", "design_id", "law", "rig", "mode", "dt",
-             "duration", "limits", "realism"}
-MAX_DURATION_S = 600.0
-
-
-class SpecError(ValueError):
-    """An invalid experiment spec (docs/contracts.md section 2); names the field."""
-
-
-@dataclass
-class PreparedRun:
-    """An experiment ready to execute: effective params, ground acceleration at the loop step
-    (``n_steps + 1`` values), effective limits, mode, the parameter snapshot, and the uncontrolled
-    reference used by J1/J2."""
-
-    spec: dict
-    params: object   # SimulationParams
-    record: object   # GroundMotion
-    ag: np.ndarray
-    n_steps: int
-    limits: Limits
-    mode: str
-    snapshot: dict
-    reference: np.ndarray | None = None
-    envelope: dict | None = None
-
-    def indices(self, signals: np.ndarray) -> dict:
-        from rt_engine.indices import compute_indices
-
-        ref = None if self.reference is None else self.reference[: len(signals)]
-        return compute_indices(signals, ref, self.params)
-
-
-def predict(params, ag: np.ndarray) -> np.ndarray:
-    """The virtual rig's signals for ``params`` and ``ag`` (the core's compiled loop)."""
-    from rt_engine.hybrid import Stepper
-
-    st = Stepper(params, ag)
-    out = np.empty((len(ag), N_CHANNELS))
-    out[0] = st.initial_row
-    st.run(out[1:])
-    return out
-
-
-def prepare_run(spec: dict, rig: Rig, record=None, envelope: bool = True) -> PreparedRun:
-    """Validate a spec for ``rig`` and prepare it (contract section 2).
-
-    Parameters
-    ----------
-    spec : dict
-        The experiment spec.
-    rig : Rig
-        The rig it runs on: its hard limits bound ``spec["limits"]``; hardware rigs are forced to
-        ``realtime`` and get the pre-run envelope check.
-    record : GroundMotion, optional
-        The record (from the backend's claim answer); default: ``load_record(spec["record"])``.
-    envelope : bool
-        Run the envelope check on hardware rigs.
-
-    Raises
-    ------
-    SpecError, ParamsError, LimitsError, RecordError
-        Bad input, naming the field.
-    EnvelopeError
-        The virtual-rig prediction exceeds the rig's limits.
-    """
-    from rt_engine.model.ground_motion import load_record
-    from rt_engine.params import SimulationParams
-
-    if not isinstance(spec, dict):
-        raise SpecError(f"spec: must be a JSON object, got {type(spec).__name__}")
-    unknown = set(spec) - SPEC_KEYS
-    if unknown:
-        raise SpecError(f"spec: unknown field(s) {', '.join(sorted(unknown))}")
-    mode = spec.get("mode", "fast")
-    if mode not in MODES:
-        raise SpecError(f"mode: must be one of {', '.join(MODES)}, got {mode!r}")
-    if rig.hardware:
-        mode = "realtime"
-    scale = spec.get("scale", 0.4)
-    if record is None:
-        name = spec.get("record", "elcentro")
-        if not isinstance(name, str):
-            raise SpecError(f"record: must be a record name or a file path here, got {name!r}")
-        record = load_record(name, scale)
-    elif record.scale != scale:
-        record = record.with_scale(scale)
-    kw = {k: spec[k] for k in ("dt", "controller", "controller_tf", "law", "realism")
-          if spec.get(k) is not None}
-    params = SimulationParams(scale=scale, **kw)
-    limits = rig.limits.tightened(spec.get("limits") or {})
-    duration = spec.get("duration")
-    if duration is not None:
-        if isinstance(duration, bool) or not isinstance(duration, int | float) or not duration > 0:
-            raise SpecError(f"duration: must be a number > 0 or null, got {duration!r}")
-    dur = float(duration) if duration is not None else record.duration   # ground at rest after the record
-    if dur > MAX_DURATION_S:
-        raise SpecError(f"duration: {dur:g} s is longer than the engine's maximum {MAX_DURATION_S:g} s")
-    ag = record.resample(params.dt, dur)
-    n_steps = len(ag) - 1
-    if n_steps < 1:
-        raise SpecError(f"duration: {dur:g} s is shorter than one step")
-    env = None
-    if envelope and rig.hardware:
-        predicted = predict(params, ag)
-        from rt_engine.safety import envelope_peaks
-
-        env = envelope_peaks(predicted)
-        bad = envelope_violations(predicted, limits)
-        if bad:
-            raise EnvelopeError(bad)
-    if params.law.vmax > limits.voltage_max:   # the run clamps the voltage to the rig's range
-        params = params.replace(law=dataclasses.replace(params.law, vmax=limits.voltage_max))
-    reference = predict(params.replace(controller="uncontrolled"), ag)
-    snapshot = params.snapshot()
-    snapshot["limits"] = limits.to_dict()
-    snapshot["rig"] = rig.describe()
-    snapshot["record"] = {"name": record.name, "dt": record.dt, "scale": record.scale,
-                          "source": record.source, "duration": dur}
-    from qftlab import __version__
-
-    snapshot["software"] = {"qftlab": __version__}
-    norm = dict(spec, mode=mode, rig=rig.name, record=spec.get("record", record.name))
-    return PreparedRun(norm, params, record, ag, n_steps, limits, mode, snapshot, reference, env)
 
 
 class RunState(enum.Enum):
@@ -182,8 +62,9 @@ class RtOptions:
     """What the loop thread sets for itself. ``cpu``: pin the loop thread to this CPU;
     ``fifo_priority``: SCHED_FIFO priority (if permitted); ``gc_freeze``: gc.freeze + disable for
     the run; ``spin_us``: busy-wait the last part of each step; ``timerslack_ns``: prctl timer slack;
-    ``switch_s``: the interpreter's GIL switch interval during a paced run (other threads give the
-    GIL back to the loop within about this time)."""
+    ``switch_s``: the interpreter's GIL switch interval during a paced run in a thread (other
+    threads give the GIL back to the loop within about this time); ``isolation``: where a paced
+    run's loop runs, ``"process"`` (a forked child, the default) or ``"thread"``."""
 
     cpu: int | None = None
     fifo_priority: int | None = None
@@ -191,6 +72,11 @@ class RtOptions:
     spin_us: float = 200.0
     timerslack_ns: int | None = 1
     switch_s: float = 2e-4
+    isolation: str = "process"
+
+    def __post_init__(self):
+        if self.isolation not in ("process", "thread"):
+            raise ValueError(f"isolation: must be 'process' or 'thread', got {self.isolation!r}")
 
 
 def apply_rt(opts: RtOptions) -> dict:
@@ -265,13 +151,14 @@ class RunExecutor:
         self.step_hook = step_hook
         self.write_csv = write_csv
         self.state = RunState.PREPARING
-        self.estop = threading.Event()
         self.estop_reason: str | None = None
-        self._ring = np.zeros((ring_rows, N_CHANNELS))
+        self._shared = SharedBlock(ring_rows, N_CHANNELS)
+        self._ring, self._ctl = self._shared.ring, self._shared.ctl
         self._rows = [self._ring[i] for i in range(ring_rows)]
         self._mask = ring_rows - 1
-        self.head = 0          # rows published by the loop
-        self.tail = 0          # rows written to the spill file by the writer
+        self.isolated = self.rt.isolation == "process" and prep.mode == "realtime"
+        self.loop_status: str | None = None   # how the loop process ended (isolated runs)
+        self._rig_counters: dict | None = None
         self.uploaded = 0      # rows the backend has stored
         self.trip: Trip | None = None
         self.error: str | None = None
@@ -284,12 +171,30 @@ class RunExecutor:
         self.n_steps = prep.n_steps
         self.telemetry = StepTelemetry(prep.n_steps, round(prep.params.dt * 1e9), prep.mode == "realtime")
 
+    # -- shared words: rows published by the loop, rows on the spill file ---------------------
+    @property
+    def head(self) -> int:
+        return int(self._ctl[HEAD])
+
+    @head.setter
+    def head(self, v: int) -> None:
+        self._ctl[HEAD] = v
+
+    @property
+    def tail(self) -> int:
+        return int(self._ctl[TAIL])
+
+    @tail.setter
+    def tail(self, v: int) -> None:
+        self._ctl[TAIL] = v
+
     # -- control from other threads ---------------------------------------------------------
     def request_estop(self, reason: str = "e-stop") -> None:
-        """Trip the run at the start of the next loop step."""
-        if not self.estop.is_set():
+        """Trip the run at the start of the next loop step (from any thread of the engine, or
+        from the loop's own hook)."""
+        if not self._ctl[ESTOP]:
             self.estop_reason = reason
-            self.estop.set()
+            self._ctl[ESTOP] = 1
 
     @property
     def progress(self) -> float:
@@ -309,13 +214,13 @@ class RunExecutor:
         n, ts = self.n_steps, tel.ts_ns
         paced = tel.paced
         spin = int(self.rt.spin_us * 1000)
-        estop, hook = self.estop, self.step_hook
+        ctl, hook = self._ctl, self.step_hook
         mono, sleep = time.monotonic_ns, time.sleep
         self.rt_applied = apply_rt(self.rt) if paced else {}
         frozen = self.rt.gc_freeze and gc.isenabled()
         try:
             rig.initial_row(rows[0])
-            self.head = 1
+            ctl[HEAD] = 1
             if frozen:
                 gc.collect()
                 gc.freeze()
@@ -334,14 +239,14 @@ class RunExecutor:
                 else:
                     start = mono()
                     late = 0
-                if estop.is_set():
+                if ctl[ESTOP]:
                     self._trip("estop", self.estop_reason or "e-stop", k - 1)
                     break
-                if k - self.tail >= cap:
+                if k - ctl[TAIL] >= cap:
                     if not paced:          # nothing to keep up with: wait for the writer
-                        while k - self.tail >= cap and not self._writer_done.is_set():
+                        while k - ctl[TAIL] >= cap and not self._writer_done.is_set():
                             sleep(0.001)
-                    if k - self.tail >= cap:
+                    if k - ctl[TAIL] >= cap:
                         self._trip("overflow", "sample buffer full: the spill file cannot keep up", k - 1)
                         break
                 row = rows[k & mask]
@@ -350,12 +255,12 @@ class RunExecutor:
                 except RigTrip as exc:
                     if exc.row_written:
                         self._trip(exc.code, exc.reason, k)
-                        self.head = k + 1
+                        ctl[HEAD] = k + 1
                     else:
                         self._trip(exc.code, exc.reason, k - 1)
                     break
                 tr = mon.check(row, k)
-                self.head = k + 1
+                ctl[HEAD] = k + 1
                 tel.record(k - 1, late, mono() - start)
                 if rig.rtt_ns >= 0:
                     tel.rtt_ns[k - 1] = rig.rtt_ns
@@ -379,6 +284,42 @@ class RunExecutor:
                 rig.finish()
             except Exception as exc:  # noqa: BLE001
                 self.error = self.error or f"rig finish failed: {exc}"
+            self._loop_done.set()
+
+    # -- the loop in its own process ------------------------------------------------------------
+    def _loop_outcome(self) -> dict:
+        """What the loop process sends back (its memory is its own: trip, error, telemetry...)."""
+        tel = self.telemetry
+        n = tel.n
+        return {"trip": self.trip, "error": self.error, "rt_applied": self.rt_applied,
+                "estop_reason": self.estop_reason, "counters": self.rig.counters(), "n": n,
+                "late": tel.late_ns[:n].copy(), "compute": tel.compute_ns[:n].copy(),
+                "rtt": tel.rtt_ns[:n].copy()}
+
+    def _loop_isolated(self):
+        try:
+            out, status = run_forked(self._loop, self._loop_outcome,
+                                     on_interrupt=lambda: self.request_estop("engine interrupted (SIGINT)"))
+            self.loop_status = status
+            if out is None:   # the loop process died: whatever it did, make the rig safe
+                self.error = f"loop process died ({status})"
+                try:
+                    self.rig.safe_stop()
+                except Exception:  # noqa: BLE001 - safe_stop must never take the engine down
+                    pass
+                return
+            n, tel = out["n"], self.telemetry
+            tel.late_ns[:n], tel.compute_ns[:n], tel.rtt_ns[:n] = out["late"], out["compute"], out["rtt"]
+            tel.n = n
+            self.trip, self.error, self.rt_applied = out["trip"], out["error"], out["rt_applied"]
+            self._rig_counters = out["counters"]
+            if self.trip is not None and self.trip.code == "estop":   # the reason given by whoever asked
+                reason = self.estop_reason or out["estop_reason"]
+                if reason:
+                    self.trip = dataclasses.replace(self.trip, reason=reason)
+        except Exception as exc:  # noqa: BLE001 - fork failed, or the outcome was unreadable
+            self.error = self.error or f"loop process: {type(exc).__name__}: {exc}"
+        finally:
             self._loop_done.set()
 
     # -- writer: ring -> spill file -----------------------------------------------------------
@@ -465,18 +406,21 @@ class RunExecutor:
         fd = os.open(self.spill_path, os.O_CREAT | os.O_TRUNC | os.O_WRONLY, 0o644)
         rfd = os.open(self.spill_path, os.O_RDONLY)
         switch = sys.getswitchinterval()
-        if self.prep.mode == "realtime":   # the loop gets the GIL back within ~switch_s of asking
+        if self.prep.mode == "realtime" and not self.isolated:   # GIL back within ~switch_s of asking
             sys.setswitchinterval(self.rt.switch_s)
         try:
             self.state = RunState.RUNNING
-            loop = threading.Thread(target=self._loop, name="rt-loop", daemon=True)
             writer = threading.Thread(target=self._writer, args=(fd,), name="rt-writer", daemon=True)
-            threads = [loop, writer]
+            threads = [writer]
+            if not self.isolated:
+                threads.append(threading.Thread(target=self._loop, name="rt-loop", daemon=True))
             if self.uploader is not None:
                 threads.append(threading.Thread(target=self._sender, args=(rfd,), name="rt-sender",
                                                 daemon=True))
             for t in threads:
                 t.start()
+            if self.isolated:   # this thread waits for the loop process (it holds no lock meanwhile)
+                self._loop_isolated()
             for t in threads:
                 t.join()
         finally:
@@ -509,7 +453,10 @@ class RunExecutor:
                 indices = {"error": f"{type(exc).__name__}: {exc}"}
         tel = self.telemetry.summary(self.prep.params.dt)
         tel.update(rig=self.rig.name, rig_kind=self.rig.kind, mode=self.prep.mode, rt=self.rt_applied,
-                   counters=self.rig.counters(), upload_errors=self.upload_errors)
+                   counters=self._rig_counters if self._rig_counters is not None else self.rig.counters(),
+                   upload_errors=self.upload_errors, isolation="process" if self.isolated else "thread")
+        if self.loop_status is not None:
+            tel["loop_process"] = self.loop_status
         self.state = state
         res = RunResult(state, reason, self.trip, n, indices, tel, self.out_dir, sig)
         self._write_results(res)

@@ -34,7 +34,10 @@ def add_parser(subparsers) -> None:
                    help="run directories and spill files (with --backend)")
     p.add_argument("--poll-s", type=float, default=0.5, help="claim poll interval when idle (default 0.5)")
     p.add_argument("--rt", action="store_true",
-                   help="realtime runs: pin the loop thread to the last CPU and try SCHED_FIFO 80")
+                   help="realtime runs: also pin the loop process to the last CPU (default: SCHED_FIFO 80 "
+                        "when permitted, not pinned)")
+    p.add_argument("--no-rt", action="store_true",
+                   help="realtime runs: no SCHED_FIFO, no pinning (a shared desktop)")
     p.add_argument("--no-csv", action="store_true", help="do not write signals.csv")
     p.set_defaults(func=run)
 
@@ -44,8 +47,13 @@ def _rt_options(args):
 
     from rt_engine.engine import RtOptions
 
-    if not args.rt:
+    # what a process can set for itself: SCHED_FIFO for the loop process where permitted (root or
+    # CAP_SYS_NICE / an rtprio limit; the telemetry's "rt" says what took effect); pinning only on
+    # request, since two engines on one box pinned to the same CPU would take turns
+    if args.no_rt:
         return RtOptions()
+    if not args.rt:
+        return RtOptions(fifo_priority=80)
     return RtOptions(cpu=max(os.sched_getaffinity(0)), fifo_priority=80)
 
 
@@ -160,13 +168,19 @@ def execute_job(client, engine_id: int, job: dict, rigs: dict, work_dir: Path, r
                    "n_samples": 0, "indices": {}, "telemetry": {}}
         _finish(client, run_id, payload, stop)
         return payload
+    from rt_engine.spill_resume import remove_sidecar, write_sidecar
+
     uploader = RunUploader(client, engine_id, run_id)
-    ex = RunExecutor(prep, rig, work_dir / f"run-{run_id}", uploader=uploader, rt=rt, write_csv=False)
+    run_dir = work_dir / f"run-{run_id}"
+    # the sidecar lets a restarted engine upload what this process could not (rt_engine.spill_resume)
+    write_sidecar(run_dir, run_id, engine_id, client.base)
+    ex = RunExecutor(prep, rig, run_dir, uploader=uploader, rt=rt, write_csv=False)
     if stop is not None:
         stop.executor = ex
     try:
         res = ex.run()
     except (BackendUnavailable, BackendError) as exc:   # could not even start the run on the backend
+        remove_sidecar(run_dir)
         payload = {"state": "failed", "reason": f"run not started: {exc}", "trip_step": None,
                    "n_samples": 0, "indices": {}, "telemetry": {}}
         _finish(client, run_id, payload, stop, give_up_s=10.0)
@@ -176,8 +190,10 @@ def execute_job(client, engine_id: int, job: dict, rigs: dict, work_dir: Path, r
             stop.executor = None
     payload = res.finish_payload()
     _finish(client, run_id, payload, stop)
-    if ex.uploaded >= res.n_samples and ex.spill_path.exists():
-        ex.spill_path.unlink()
+    if ex.uploaded >= res.n_samples:
+        remove_sidecar(run_dir)
+        if ex.spill_path.exists():
+            ex.spill_path.unlink()
     return payload
 
 
@@ -306,6 +322,10 @@ def serve_backend(args) -> int:
     if engine_id is None:
         return 0
     print(f"engine registered as {engine_id}", flush=True)
+    from rt_engine.spill_resume import resume_at_startup
+
+    # rows a previous process of this engine spilled but could not upload (killed mid-run)
+    resume_at_startup(client, engine_id, work, stop.event, idle=lambda: stop.executor is None)
     next_hb = 0.0
     while not stop.event.is_set():
         try:

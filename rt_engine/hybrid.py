@@ -330,7 +330,7 @@ def step_kernel(S, K, ag, Q, IP, bw, row, W):
     K[0] = k + 1
 
 
-@njit(**_FAST)
+@njit(nogil=True, **_FAST)   # a whole run: other threads (the backend's event loop) go on meanwhile
 def run_steps(S, K, n, ag, Q, IP, bw, out, W):
     """``n`` steps of :func:`step_kernel`'s body, row i into ``out[i]`` (the batch simulator's loop)."""
     k = K[0]

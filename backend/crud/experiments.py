@@ -1,17 +1,30 @@
-"""Experiments: validate a spec against the lab (records, rigs, designs) and queue its runs."""
+"""Experiments: validate a spec against the lab (records, rigs, designs) and queue its runs; the
+pre-run envelope check (the spec predicted on the virtual rig against the rig's effective limits)."""
 
 from __future__ import annotations
 
+import math
+import threading
+from dataclasses import dataclass
+
+import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from backend.crud.audit import audit
 from backend.crud.errors import Invalid
 from backend.crud.records import record_by_name
+from backend.crud.rigs import hard_limits, merged_limits, tighter_limits, validate_limits
 from backend.models import Design, Experiment, Record, Rig, Run
 from backend.schemas.experiments import ExperimentCreate, ExperimentSpec, UploadRef, tf_to_json
 
 ALWAYS_KNOWN_RIGS = {"virtual"}   # the in-process simulated rig every engine offers
+# the envelope check simulates the whole run (at 0.5 ms, 600 s -- the engine's longest run -- is
+# 1.2 M steps, ~200 MB of predicted rows); a spec needing more steps is refused (422)
+MAX_CHECK_STEPS = 1_200_000
+# predictions hold the GIL (the compiled loop) and up to ~200 MB each: one at a time per process
+_PREDICTING = threading.Semaphore(1)
+PEAK_KEYS = ("stroke_m", "force_n", "velocity_mps", "voltage_max", "drift_m")
 
 
 def _resolve_record(session: Session, ref, loc: tuple) -> Record:
@@ -52,6 +65,15 @@ def normalise_spec(session: Session, spec: ExperimentSpec, record: Record) -> di
     return d
 
 
+def _core_error(exc: Exception) -> Invalid:
+    """A core error (``"field: problem"``, e.g. ParamsError, SpecError, RecordError) as a 422."""
+    msg = str(exc)
+    field = msg.split(":", 1)[0].strip()
+    ok = field and all(part.isidentifier() for part in field.split("."))
+    loc = ("body", *field.split(".")) if ok else ("body",)
+    return Invalid(loc, msg.split(":", 1)[1].strip() if ok and ":" in msg else msg)
+
+
 def check_params(d: dict) -> None:
     """The core's own parameter checks (e.g. dt against the RK4 stability limit), as a 422."""
     try:
@@ -62,27 +84,39 @@ def check_params(d: dict) -> None:
         SimulationParams(dt=d["dt"], controller=d["controller"], scale=d["scale"], law=dict(d["law"]),
                          controller_tf=d["controller_tf"], realism=dict(d["realism"]))
     except (ValueError, TypeError) as exc:
-        msg = str(exc)
-        field = msg.split(":", 1)[0].strip()
-        ok = field and all(part.isidentifier() for part in field.split("."))
-        loc = ("body", *field.split(".")) if ok else ("body",)
-        raise Invalid(loc, msg.split(":", 1)[1].strip() if ok and ":" in msg else msg) from None
+        raise _core_error(exc) from None
 
 
-def create_experiment(session: Session, body: ExperimentCreate, actor: str, user_id: int | None):
-    """Validate and queue: one run, or records x controllers runs for a batch. All or nothing."""
+@dataclass
+class PlannedRun:
+    """One run an experiment would create: its stored spec and its record's data (plain values,
+    so nothing needs the database while it is predicted)."""
+
+    record: str
+    controller: str
+    spec: dict
+    record_dt: float
+    record_source: str
+    accel_g: bytes
+
+
+def plan_experiment(session: Session, body: ExperimentCreate) -> tuple[bool, list[PlannedRun]]:
+    """Validate a spec (or batch) against the lab and list the runs it makes; writes nothing.
+
+    Returns (whether the rig is hardware, the runs: one, or records x controllers for a batch).
+    Invalid (422 naming the field) for an unknown rig/record/design, a hardware rig in fast mode,
+    bad limit overrides or parameters the core refuses.
+    """
     hardware = _rig_info(session, body.rig)
     if hardware and body.mode != "realtime":
         raise Invalid(("body", "mode"), f"rig {body.rig!r} is hardware: mode must be 'realtime'")
+    validate_limits(body.limits, ("body", "limits"))
     records = [body.record]
     controllers = [body.controller]
     if body.batch is not None:
         records = body.batch.records or records
         controllers = body.batch.controllers or controllers
-    exp = Experiment(name=body.name, request=body.model_dump(mode="json"), created_by=user_id)
-    session.add(exp)
-    session.flush()
-    runs = []
+    planned = []
     for i, rec_ref in enumerate(records):
         loc = ("body", "batch", "records", i) if body.batch and body.batch.records else ("body", "record")
         record = _resolve_record(session, rec_ref, loc)
@@ -91,10 +125,146 @@ def create_experiment(session: Session, body: ExperimentCreate, actor: str, user
             if (spec.controller_tf is not None or spec.design_id is not None) and not ctrl.endswith("qft"):
                 spec = spec.model_copy(update={"controller_tf": None, "design_id": None})
             d = normalise_spec(session, spec, record)
-            run = Run(experiment_id=exp.id, priority=body.priority, record=record.name, controller=ctrl,
-                      rig=body.rig, mode=body.mode, hardware=hardware, spec=d, created_by=user_id)
-            session.add(run)
-            runs.append(run)
+            planned.append(PlannedRun(record.name, ctrl, d, record.dt, record.source, record.accel_g))
+    return hardware, planned
+
+
+def effective_limits(session: Session, rig: str, spec_limits: dict) -> tuple[dict, dict, list[str]]:
+    """(hard limits, effective limits, overrides the engine would refuse) of a run on ``rig``.
+
+    The rig's hard limits (`backend.crud.rigs.hard_limits`) tightened by the lab-set limits and the
+    spec's own overrides (`merged_limits`, exactly what the claim hands the engine). An override
+    looser than the hard limit is refused by the engine at claim time (``rt_engine.safety.Limits
+    .tightened``): each one is returned as a violation text, and the hard limit is used.
+    """
+    from rt_engine.safety import Limits, LimitsError
+
+    hard = hard_limits(session, rig)
+    claimed = merged_limits(session, rig, spec_limits)
+    try:
+        hard_l = Limits.from_dict(hard)
+    except LimitsError as exc:
+        raise Invalid(("body", "rig"), f"rig {rig!r} advertises inconsistent limits: {exc}") from None
+    beyond = []
+    for key, value in claimed.items():
+        try:
+            hard_l.tightened({key: value})
+        except LimitsError as exc:
+            beyond.append(f"{exc} (the engine refuses such a run)")
+    eff = tighter_limits(hard, claimed)
+    try:
+        Limits.from_dict(eff)
+    except LimitsError as exc:
+        raise Invalid(("body", "limits"), f"with the lab's and the rig's limits: {exc}") from None
+    return hard, eff, beyond
+
+
+def _finite(v: float) -> float | None:
+    return v if math.isfinite(v) else None
+
+
+def predict_run(run: PlannedRun, rig: str, hardware: bool, hard: dict, limits: dict) -> dict:
+    """The envelope check of one run: its prediction on the virtual rig, peaks and violations.
+
+    The engine's own preparation (``rt_engine.engine.prepare_run``: the same validation, record
+    resampling, step count and effective limits as at claim time), then ``rt_engine.engine.predict``
+    and ``rt_engine.safety.envelope_peaks`` / ``envelope_violations``: the prediction is the run as
+    it will go (the law's voltage clamped to the rig's range), the same one the engine's pre-run
+    check makes on a hardware rig; on the virtual rig the engine's per-step monitor trips the run
+    at the first violation. Blocking (simulates): call it from a worker thread.
+    """
+    from rt_engine.engine import predict, prepare_run
+    from rt_engine.model.ground_motion import GroundMotion
+    from rt_engine.rigs.virtual import VirtualRig
+    from rt_engine.safety import Limits, envelope_peaks, envelope_violations
+
+    spec = {**run.spec, "limits": limits}
+    try:
+        record = GroundMotion(run.record, run.record_dt, np.frombuffer(run.accel_g, dtype="<f8"),
+                              spec["scale"], run.record_source)
+        duration = spec.get("duration") or record.duration
+        steps = math.floor(duration / spec["dt"] + 1e-9)
+        if steps > MAX_CHECK_STEPS:
+            field = "duration" if spec.get("duration") else "dt"
+            raise Invalid(("body", field), f"{duration:g} s at dt {spec['dt']:g} s is {steps} steps; the "
+                          f"envelope check predicts at most {MAX_CHECK_STEPS} (shorten duration or raise dt)")
+        with _PREDICTING:
+            prep = prepare_run(spec, VirtualRig(rig, Limits.from_dict(hard)), record, envelope=False,
+                               reference=False)
+            signals = predict(prep.params, prep.ag)   # as the run goes: voltage clamped to the rig's range
+    except Invalid:
+        raise
+    except (ValueError, TypeError) as exc:
+        raise _core_error(exc) from None
+    peaks = envelope_peaks(signals)
+    violations = envelope_violations(signals, prep.limits)
+    return {"record": run.record, "controller": run.controller, "rig": rig, "hardware": hardware,
+            "n_steps": prep.n_steps, "limits": prep.limits.to_dict(),
+            "peaks": {k: _finite(peaks[k]) for k in PEAK_KEYS}, "violations": violations}
+
+
+def _verdict(answer: dict, beyond: list[str]) -> dict:
+    answer["violations"] = [*beyond, *answer["violations"]]
+    answer["ok"] = not answer["violations"]
+    answer["queueable"] = answer["ok"] or not answer["hardware"]
+    return answer
+
+
+def _summary(runs: list[dict], rig: str, hardware: bool, limits: dict) -> dict:
+    """The answer: for one run, that run's check; for a batch, all of them with a summary on top
+    (ok only if every run is, per-key maximum of the peaks, violations prefixed by their run)."""
+    if len(runs) == 1:
+        return {**runs[0], "runs": runs}
+    peaks = {}
+    for k in PEAK_KEYS:
+        vals = [r["peaks"][k] for r in runs]
+        peaks[k] = None if any(v is None for v in vals) else max(vals)
+    violations = [f"{r['record']}/{r['controller']}: {v}" for r in runs for v in r["violations"]]
+    ok = all(r["ok"] for r in runs)
+    return {"ok": ok, "queueable": ok or not hardware, "rig": rig, "hardware": hardware, "record": None,
+            "controller": None, "n_steps": sum(r["n_steps"] for r in runs), "limits": limits,
+            "peaks": peaks, "violations": violations, "runs": runs}
+
+
+def check_experiment(session: Session, body: ExperimentCreate) -> dict:
+    """The pre-run envelope check of every run ``body`` would queue; stores nothing.
+
+    Blocking (simulates each run): call it from a worker thread (a sync route does).
+    """
+    hardware, planned = plan_experiment(session, body)
+    hard, limits, beyond = effective_limits(session, body.rig, body.limits)
+    session.rollback()   # read-only: give the connection back while simulating
+    runs = [_verdict(predict_run(r, body.rig, hardware, hard, limits), beyond) for r in planned]
+    return _summary(runs, body.rig, hardware, limits)
+
+
+def create_experiment(session: Session, body: ExperimentCreate, actor: str, user_id: int | None):
+    """Validate and queue: one run, or records x controllers runs for a batch. All or nothing.
+
+    On a hardware rig every run is first checked (`check_experiment`'s prediction): if any would
+    exceed the effective limits nothing is stored (Invalid, 422, naming the violated limits).
+    """
+    hardware, planned = plan_experiment(session, body)
+    if hardware:
+        hard, limits, beyond = effective_limits(session, body.rig, body.limits)
+        session.rollback()   # nothing written yet: give the connection back while simulating
+        bad = []
+        for r in planned:
+            v = _verdict(predict_run(r, body.rig, hardware, hard, limits), beyond)
+            bad += [f"{r.record}/{r.controller}: {x}" if len(planned) > 1 else x for x in v["violations"]]
+        if bad:
+            raise Invalid(("body", "limits"), f"not queued: on hardware rig {body.rig!r} the predicted run "
+                          f"exceeds the effective limits: {'; '.join(bad)} (POST /api/v1/experiments/check "
+                          "shows the prediction)")
+    exp = Experiment(name=body.name, request=body.model_dump(mode="json"), created_by=user_id)
+    session.add(exp)
+    session.flush()
+    runs = []
+    for p in planned:
+        run = Run(experiment_id=exp.id, priority=body.priority, record=p.record, controller=p.controller,
+                  rig=body.rig, mode=body.mode, hardware=hardware, spec=p.spec, created_by=user_id)
+        session.add(run)
+        runs.append(run)
     session.flush()
     audit(session, actor, "experiment.create", f"experiment:{exp.id}",
           {"run_ids": [r.id for r in runs]}, user_id)

@@ -10,21 +10,23 @@ from backend.crud.errors import Invalid, NotFound
 from backend.models import Rig, RigLimit
 from rt_engine.safety import Limits, LimitsError
 
-__all__ = ["list_rigs", "set_limits", "delete_limits", "merged_limits"]
+__all__ = ["list_rigs", "set_limits", "delete_limits", "merged_limits", "tighter_limits", "validate_limits",
+           "hard_limits"]
 
 # the one lower bound among the limits: tighter means higher
 _LOWER_BOUNDS = {"voltage_min"}
 
 
-def _validate(limits: dict) -> dict:
-    """Checked by the engine's own Limits type (names the field): unknown keys, non-finite or
-    non-positive values are refused; hard limits are the engine's to enforce at claim time."""
+def validate_limits(limits: dict, loc: tuple = ("body", "limits")) -> dict:
+    """Checked by the engine's own Limits type (names the field, ``loc + (key,)``): unknown keys,
+    non-finite or non-positive values are refused; hard limits are the engine's to enforce at
+    claim time. Returns the limits with sorted keys."""
     try:
         Limits.from_dict(limits)
     except LimitsError as exc:
         msg = str(exc)
         field = msg.split(":", 1)[0].removeprefix("limits.")
-        raise Invalid(("body", "limits", field), msg.split(":", 1)[-1].strip() or msg) from None
+        raise Invalid((*loc, field), msg.split(":", 1)[-1].strip() or msg) from None
     return {k: limits[k] for k in sorted(limits)}
 
 
@@ -45,7 +47,7 @@ def list_rigs(session: Session) -> list[dict]:
 
 
 def set_limits(session: Session, rig_name: str, limits: dict, actor: str, user_id: int | None) -> RigLimit:
-    clean = _validate(limits)
+    clean = validate_limits(limits)
     row = session.get(RigLimit, rig_name)
     if row is None:
         row = RigLimit(rig_name=rig_name)
@@ -68,14 +70,37 @@ def delete_limits(session: Session, rig_name: str, actor: str, user_id: int | No
     session.commit()
 
 
-def merged_limits(session: Session, rig_name: str, spec_limits: dict | None) -> dict:
-    """The experiment's limit overrides tightened by the lab-set ones (tighter of the two)."""
-    merged = dict(spec_limits or {})
-    row = session.get(RigLimit, rig_name)
-    for key, lab in (row.limits if row is not None else {}).items():
+def tighter_limits(limits: dict | None, tighter: dict | None) -> dict:
+    """``limits`` tightened by ``tighter``, key by key: the tighter of the two values (the higher
+    for ``voltage_min``, the lower otherwise); a key only one side has keeps that side's value."""
+    merged = dict(limits or {})
+    for key, other in (tighter or {}).items():
         mine = merged.get(key)
         if not isinstance(mine, int | float) or isinstance(mine, bool):
-            merged[key] = lab
+            merged[key] = other
         else:
-            merged[key] = max(mine, lab) if key in _LOWER_BOUNDS else min(mine, lab)
+            merged[key] = max(mine, other) if key in _LOWER_BOUNDS else min(mine, other)
     return merged
+
+
+def merged_limits(session: Session, rig_name: str, spec_limits: dict | None) -> dict:
+    """The experiment's limit overrides tightened by the lab-set ones (tighter of the two)."""
+    row = session.get(RigLimit, rig_name)
+    return tighter_limits(spec_limits, row.limits if row is not None else {})
+
+
+def hard_limits(session: Session, rig_name: str) -> dict:
+    """The rig's hard limits as every engine advertising it reports them (the tightest over the
+    engines: any of them may claim the run), over `Limits` defaults for a key none advertises.
+    Advertised keys `Limits` does not know, or values it refuses, are ignored."""
+    out: dict = {}
+    for adv in session.scalars(select(Rig.limits).where(Rig.name == rig_name)):
+        usable = {}
+        for key, value in (adv if isinstance(adv, dict) else {}).items():
+            try:
+                Limits().tightened({key: value}, check_hard=False)
+            except (ValueError, OverflowError):   # LimitsError, or an integer beyond float range
+                continue
+            usable[key] = value
+        out = tighter_limits(out, usable)
+    return {**Limits().to_dict(), **out}

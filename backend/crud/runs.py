@@ -1,14 +1,18 @@
-"""Runs as users see them: list, get, cancel, abort (e-stop), reorder, indices, signal chunks."""
+"""Runs as users see them: list, get, cancel, abort (e-stop), reorder, indices, signal chunks; and
+the late-sample ingest for a run its engine lost (rows recovered after the heartbeat watchdog
+failed it)."""
 
 from __future__ import annotations
 
 from collections.abc import Iterator
 
+import numpy as np
 from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session
 
 from backend.core.db import utcnow
 from backend.crud.audit import audit
+from backend.crud.engines import LOST_REASON, store_samples
 from backend.crud.errors import Conflict, NotFound
 from backend.models import Run, RunIndices, RunSignalChunk, RunState
 
@@ -114,3 +118,39 @@ def iter_chunks(session: Session, run_id: int, from_row: int = 0,
         session.expunge_all()
         if len(rows) < batch:
             return
+
+
+def store_late_samples(session: Session, run: Run, start_row: int, rows: np.ndarray, actor: str,
+                       resumed: bool = False) -> int:
+    """Rows for a run that is already final: taken only when the heartbeat watchdog failed it
+    (its engine died or went silent; the rows come from the same engine's spill file, typically
+    after a restart). Idempotent by ``start`` like any chunk; the state stays ``failed``; the
+    reason, the run's telemetry (``recovered_samples``) and the audit log say how many rows came
+    in afterwards. The caller has checked the run belongs to this engine. Returns the
+    contiguous ``stored_until``.
+
+    Raises
+    ------
+    Conflict
+        The run is final for another reason (completed, aborted, cancelled, failed by its engine).
+    """
+    if run.state != RunState.failed.value or not (run.reason or "").startswith(LOST_REASON):
+        raise Conflict(f"run {run.id} is {run.state} ({run.reason or 'no reason'}): late samples are taken "
+                       f"only for a run failed by the heartbeat watchdog")
+    n_before = run.n_stored
+    stored_until = store_samples(session, run, start_row, rows)   # commits; the state is untouched
+    session.refresh(run)
+    gained = run.n_stored - n_before
+    if gained <= 0:
+        return stored_until
+    tel = dict(run.telemetry or {})
+    total = int(tel.get("recovered_samples") or 0) + gained
+    after_restart = bool(resumed or tel.get("recovered_after_restart"))
+    tel.update(recovered_samples=total, recovered_after_restart=after_restart)
+    run.telemetry = tel
+    run.reason = (f"{LOST_REASON}; {total} samples recovered afterwards"
+                  + (" from the engine's spill file after its restart" if after_restart else ""))
+    audit(session, actor, "run.samples_recovered", f"run:{run.id}",
+          {"start": start_row, "n": gained, "stored_until": stored_until, "after_restart": bool(resumed)})
+    session.commit()
+    return stored_until

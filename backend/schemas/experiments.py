@@ -109,6 +109,40 @@ class ExperimentPublic(BaseModel):
     run_ids: list[int]
 
 
+class EnvelopePeaks(BaseModel):
+    """Peaks of the predicted run (``rt_engine.safety.envelope_peaks``); null if not finite."""
+
+    stroke_m: float | None = Field(description="max |piston stroke|, m")
+    force_n: float | None = Field(description="max |damper force|, N")
+    velocity_mps: float | None = Field(description="max |piston velocity|, m/s")
+    voltage_max: float | None = Field(description="max commanded voltage, V")
+    drift_m: float | None = Field(description="max |interstory drift| of any floor, m")
+
+
+class RunCheck(BaseModel):
+    """The envelope check of one run an experiment would queue."""
+
+    ok: bool = Field(description="no violation: the prediction stays inside the effective limits")
+    queueable: bool = Field(description="POST /experiments accepts it (hardware runs only when ok)")
+    rig: str
+    hardware: bool
+    record: str | None
+    controller: str | None
+    n_steps: int = Field(description="steps predicted (for a batch: over all runs)")
+    limits: dict[str, float] = Field(description="effective limits: the rig's hard limits tightened by "
+                                     "the lab's and the spec's")
+    peaks: EnvelopePeaks
+    violations: list[str]
+
+
+class ExperimentCheck(RunCheck):
+    """The answer of POST /experiments/check: for one run, that run's check (``runs`` holds it once);
+    for a batch, ``runs`` has one check per run and the top level sums them up (ok only if every
+    run is, record/controller null, peaks the per-key maximum, violations prefixed ``record/controller:``)."""
+
+    runs: list[RunCheck]
+
+
 def tf_to_json(tf: ControllerTF | dict | None) -> dict | None:
     """Normalise a controller TF: complex numbers as [re, im]."""
     if tf is None:

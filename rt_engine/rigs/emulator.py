@@ -7,10 +7,19 @@ loop step Ts) and resets the physics; each later command with a higher ``seq`` a
 physics one step and is answered with a measurement echoing ``session`` and ``seq``. No valid
 command within the watchdog timeout (counted from the first step command after arming) -> safe
 state (voltage 0, piston held), latched for the session and reported in the status bits.
+
+Sensors: the rig's own realism settings (``realism``; the CLI's ``--lvdt-noise-m`` etc.: noise,
+A/D, extra transport delay) apply to every session, unless the engine sent a revision-1.1
+``Setup`` message for the session it then arms: that session uses the engine's settings and its
+answers carry ``STATUS_SETUP`` (``accept_setup=False`` makes the emulator drop Setup messages, as
+a real rig or a revision-1.0 rig does). Both go through the same model as the virtual rig
+(``rt_engine.hybrid.Substructure``: the counter-based noise of step k depends on (seed, k) only,
+the A/D grid is ``2 range / 2^bits``, the delay is a ring of whole steps).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import select
 import socket
@@ -18,17 +27,26 @@ import threading
 import time
 from collections.abc import Callable
 
+from rt_engine.params import ParamsError, Realism
 from rt_engine.rigs import protocol as P
 
-__all__ = ["RigEmulator", "default_physics"]
+__all__ = ["RigEmulator", "default_physics", "realism_from_setup"]
 
 
-def default_physics(dt: float):
-    """The emulator's physics for loop step ``dt``: a ``Substructure`` with default parameters."""
+def default_physics(dt: float, realism: Realism | None = None):
+    """The emulator's physics for loop step ``dt``: a ``Substructure`` with default parameters and
+    the given sensor realism (the virtual rig's model, `rt_engine.hybrid`)."""
     from rt_engine.hybrid import Substructure
     from rt_engine.params import SimulationParams
 
-    return Substructure(SimulationParams(dt=dt))
+    return Substructure(SimulationParams(dt=dt, realism=realism if realism is not None else Realism()))
+
+
+def realism_from_setup(st: P.Setup) -> Realism:
+    """The `Realism` a Setup message asks for (`ParamsError` names a bad field)."""
+    return Realism(lvdt_noise_m=st.lvdt_noise_m, loadcell_noise_n=st.loadcell_noise_n,
+                   adc_bits=st.adc_bits or None, extra_delay_steps=st.extra_delay_steps, seed=st.seed,
+                   lvdt_range_m=st.lvdt_range_m, loadcell_range_n=st.loadcell_range_n)
 
 
 class RigEmulator:
@@ -40,23 +58,40 @@ class RigEmulator:
         Address to bind (port 0 picks a free one; see ``address`` after `bind`).
     watchdog_ms : float
         Command timeout that puts an armed session in its safe state.
+    realism : Realism, optional
+        The rig's own sensor settings (noise, A/D, extra delay, seed) for every session that the
+        engine does not set up itself.
+    delay_s : float, optional
+        Extra transport delay in seconds instead of ``realism.extra_delay_steps``: rounded to
+        whole steps of each session's Ts.
+    accept_setup : bool
+        Apply the engine's Setup messages (protocol revision 1.1); False drops them.
     physics : callable
-        ``physics(dt) -> obj`` with ``obj.step(xp_des, v_cmd) -> (xp_cmd, xp, vp, f_d, u_f, z)``.
+        ``physics(dt, realism) -> obj`` with ``obj.step(xp_des, v_cmd) -> (xp_cmd, xp, vp, f_d, u_f, z)``.
     """
 
     def __init__(self, host: str = "127.0.0.1", port: int = 0, watchdog_ms: float = 10.0,
-                 physics: Callable = default_physics):
+                 physics: Callable = default_physics, realism: Realism | None = None,
+                 delay_s: float | None = None, accept_setup: bool = True):
         if not (0 <= int(port) <= 65535):
             raise ValueError(f"port: must be in 0..65535, got {port}")
         if not watchdog_ms > 0:
             raise ValueError(f"watchdog_ms: must be > 0, got {watchdog_ms}")
+        if realism is not None and not isinstance(realism, Realism):
+            raise ValueError(f"realism: must be a Realism, got {type(realism).__name__}")
+        if delay_s is not None and not (math.isfinite(delay_s) and 0 <= delay_s <= 1.0):
+            raise ValueError(f"delay_s: must be in [0, 1] s, got {delay_s}")
         self.host, self.port = host, int(port)
         self.watchdog_ns = int(watchdog_ms * 1e6)
         self.physics_factory = physics
+        self.own_realism = realism if realism is not None else Realism()
+        self.delay_s = delay_s
+        self.accept_setup = bool(accept_setup)
         self.sock: socket.socket | None = None
         self.stop_event = threading.Event()
         self.counters = {"commands": 0, "bad": 0, "stale": 0, "sessions": 0, "watchdog_trips": 0,
-                         "estops": 0}
+                         "estops": 0, "setups": 0, "setups_applied": 0, "setups_dropped": 0, "faults": 0}
+        self._pending: tuple[int, Realism | str] | None = None   # (session, realism or error) of a Setup
         self._reset_session(None)
 
     def _reset_session(self, session: int | None):
@@ -69,6 +104,15 @@ class RigEmulator:
         self.last_ns = 0
         self.meas = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)   # xp_cmd, xp, vp, f_d, u_f, z
         self.xp_hold = 0.0
+        self.setup_applied = False   # this session runs with the engine's Setup
+        self.realism: Realism | None = None   # what this session's sensors do
+
+    def session_realism(self, dt: float) -> Realism:
+        """The rig's own settings for a session at loop step ``dt`` (``delay_s`` -> whole steps)."""
+        r = self.own_realism
+        if self.delay_s is not None:
+            r = dataclasses.replace(r, extra_delay_steps=int(round(self.delay_s / dt)))
+        return r
 
     @property
     def address(self) -> tuple[str, int]:
@@ -76,7 +120,7 @@ class RigEmulator:
 
     def warm_up(self, dt: float = 5e-4) -> None:
         """Build and step the physics once so the first session answers at once (JIT compile)."""
-        phys = self.physics_factory(dt)
+        phys = self.physics_factory(dt, self.session_realism(dt))
         phys.step(0.0, 0.0)
 
     def bind(self) -> tuple[str, int]:
@@ -93,6 +137,8 @@ class RigEmulator:
             st |= self.safe
         if self.hold:
             st |= P.STATUS_HOLD
+        if self.setup_applied:
+            st |= P.STATUS_SETUP
         return st
 
     def _reply(self, addr, seq: int):
@@ -108,8 +154,35 @@ class RigEmulator:
             self.safe = P.STATUS_SAFE | bits
             self.xp_hold = self.meas[1]
 
+    def _fault(self, session: int, addr, seq: int):
+        self._reset_session(session)
+        self.safe = P.STATUS_SAFE | P.STATUS_FAULT
+        self.counters["faults"] += 1
+        self._reply(addr, seq)
+
+    def _setup(self, data: bytes) -> None:
+        if not self.accept_setup:
+            self.counters["setups_dropped"] += 1
+            return
+        try:
+            st = P.decode_setup(data)
+        except P.ProtocolError:
+            self.counters["bad"] += 1
+            return
+        if st.session == self.session:   # a session's sensors cannot change once it is armed
+            self.counters["stale"] += 1
+            return
+        self.counters["setups"] += 1
+        try:
+            self._pending = (st.session, realism_from_setup(st))
+        except ParamsError as exc:
+            self._pending = (st.session, str(exc))
+
     def handle(self, data: bytes, addr, now_ns: int) -> None:
         """Process one datagram (public for tests)."""
+        if P.message_type(data) == P.TYPE_SETUP:
+            self._setup(data)
+            return
         try:
             cmd = P.decode_command(data)
         except P.ProtocolError:
@@ -122,13 +195,22 @@ class RigEmulator:
                     self._reply(addr, 0)
                 return
             dt = cmd.t
-            if not (1e-5 <= dt <= 0.1):
-                self._reset_session(cmd.session)
-                self.safe = P.STATUS_SAFE | P.STATUS_FAULT
-                self._reply(addr, cmd.seq)
+            pending, self._pending = self._pending, None
+            setup = pending[1] if pending is not None and pending[0] == cmd.session else None
+            if not (1e-5 <= dt <= 0.1) or isinstance(setup, str):   # bad Ts or a bad Setup
+                self._fault(cmd.session, addr, cmd.seq)
+                return
+            realism = setup if setup is not None else self.session_realism(dt)
+            try:
+                phys = self.physics_factory(dt, realism)
+            except ValueError:   # ParamsError, e.g. Ts above the model's RK4 limit, delay too long
+                self._fault(cmd.session, addr, cmd.seq)
                 return
             self._reset_session(cmd.session)
-            self.phys = self.physics_factory(dt)
+            self.phys = phys
+            self.realism = realism
+            self.setup_applied = setup is not None
+            self.counters["setups_applied"] += int(self.setup_applied)
             self.armed = True
             self.last_seq = cmd.seq
             self.last_ns = now_ns

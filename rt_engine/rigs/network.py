@@ -7,6 +7,12 @@ fail the CRC, carry NaN, belong to another session, are replayed or arrive out o
 counted and ignored. A step without a valid measurement holds the last one; ``timeout_steps``
 consecutive such steps trip the run (reason ``timeout``). A rig that reports its safe state trips
 the run too.
+
+Sensor realism: by default (``realism=rig``) the rig's measurements are what its sensors give and
+the spec's ``realism`` block is not applied (a real rig's noise, A/D and delay are its own). With
+``realism=forward`` the engine sends the spec's realism in a protocol revision-1.1 ``Setup``
+message before each arming command and refuses to start unless the rig confirms it
+(``STATUS_SETUP``): that is how a test or demo makes ``qftlab rig-emulator`` reproduce a spec.
 """
 
 from __future__ import annotations
@@ -24,7 +30,9 @@ from rt_engine.rigs import protocol as P
 from rt_engine.rigs.base import Rig, RigError, RigSetup, RigTrip
 from rt_engine.safety import Limits
 
-__all__ = ["NetworkRig", "parse_hostport"]
+__all__ = ["NetworkRig", "parse_hostport", "REALISM_MODES"]
+
+REALISM_MODES = ("rig", "forward")
 
 _IVC = CHANNEL_INDEX["v_cmd"]
 COUNTER_KEYS = ("sent", "received", "valid", "garbage", "crc", "nan", "stale", "replayed", "out_of_order",
@@ -60,14 +68,20 @@ class NetworkRig(Rig):
         Fraction of Ts to wait for a step's measurement.
     arm_timeout_s : float
         How long `prepare` waits for the rig to answer the arming command.
+    realism : str
+        ``"rig"`` (default): the rig's own sensors; ``"forward"``: send the spec's realism in a
+        Setup message and require the rig to apply it.
     """
 
     kind = "network"
     hardware = True
 
     def __init__(self, name: str, host: str, port: int, limits: Limits | None = None,
-                 reply_fraction: float = 0.8, arm_timeout_s: float = 1.0):
+                 reply_fraction: float = 0.8, arm_timeout_s: float = 1.0, realism: str = "rig"):
         super().__init__(name, limits)
+        if realism not in REALISM_MODES:
+            raise RigError(f"rig {name}: realism must be one of {', '.join(REALISM_MODES)}, got {realism!r}")
+        self.realism = realism
         self.host, self.port = host, int(port)
         self.reply_fraction = float(reply_fraction)
         self.arm_timeout_s = float(arm_timeout_s)
@@ -81,7 +95,8 @@ class NetworkRig(Rig):
     @classmethod
     def from_arg(cls, name: str, arg: str | None) -> NetworkRig:
         """``HOST:PORT[+KEY=VALUE...]``; keys: ``timeout_steps`` (hard limit, default 10),
-        ``reply_fraction`` (of Ts, default 0.8), ``arm_timeout_s`` (default 1)."""
+        ``reply_fraction`` (of Ts, default 0.8), ``arm_timeout_s`` (default 1), ``realism``
+        (``rig``, default, or ``forward``)."""
         addr, *opts = (arg or "").split("+")
         host, port = parse_hostport(addr, f"rig {name}")
         kw: dict = {}
@@ -93,9 +108,11 @@ class NetworkRig(Rig):
                     limits = Limits(timeout_steps=int(val))
                 elif key in ("reply_fraction", "arm_timeout_s") and eq:
                     kw[key] = float(val)
+                elif key == "realism" and val in REALISM_MODES:
+                    kw[key] = val
                 else:
                     raise RigError(f"rig {name}: unknown option {opt!r} (timeout_steps=N, reply_fraction=F, "
-                                   f"arm_timeout_s=S)")
+                                   f"arm_timeout_s=S, realism={'|'.join(REALISM_MODES)})")
             except ValueError as exc:
                 raise RigError(f"rig {name}: bad option {opt!r}: {exc}") from None
         if not 0 < kw.get("reply_fraction", 0.8) <= 1:
@@ -107,6 +124,8 @@ class NetworkRig(Rig):
     def describe(self) -> dict:
         d = super().describe()
         d["address"] = f"{self.host}:{self.port}"
+        if self.realism != "rig":
+            d["realism"] = self.realism
         return d
 
     # -- session ---------------------------------------------------------------------------
@@ -149,12 +168,23 @@ class NetworkRig(Rig):
         self.last_valid_seq = 0
         self.meas = None
         self._open()
-        self.session = int.from_bytes(os.urandom(4), "little") or 1
-        # arming handshake: seq 0 with FLAG_ARM, t = Ts; retried until the rig answers
-        data = P.encode_command(self.session, 0, P.FLAG_ARM, self.dt, 0.0, 0.0)
+        forward = self.realism == "forward"
+        realism = setup.params.realism
+        not_applied = 0
+        # arming handshake: seq 0 with FLAG_ARM, t = Ts; retried until the rig answers. With
+        # realism=forward each attempt is preceded by the Setup of the same session, and an answer
+        # without STATUS_SETUP (the Setup was lost, or the rig does not take it) re-arms under a
+        # new session: a rig may always be re-armed before the first step.
         deadline = time.monotonic() + self.arm_timeout_s
+        self.session = 0
         while time.monotonic() < deadline:
+            if self.session == 0:
+                self.session = int.from_bytes(os.urandom(4), "little") or 1
+                data = P.encode_command(self.session, 0, P.FLAG_ARM, self.dt, 0.0, 0.0)
+                sdata = P.encode_realism_setup(self.session, realism) if forward else b""
             try:
+                if sdata:
+                    self.sock.send(sdata)
                 self.sock.send(data)
             except OSError:
                 pass
@@ -163,8 +193,16 @@ class NetworkRig(Rig):
                 if m.status & (P.STATUS_SAFE | P.STATUS_FAULT) or not m.status & P.STATUS_ARMED:
                     names = ", ".join(P.status_names(m.status))
                     raise RigError(f"rig {self.name}: refused to arm (status {names})")
+                if forward and not m.status & P.STATUS_SETUP:
+                    not_applied += 1
+                    self.session = 0
+                    continue
                 self.meas = m
                 return
+        if not_applied:
+            raise RigError(f"rig {self.name}: did not apply the forwarded realism setup ({not_applied} "
+                           f"arming answers without STATUS_SETUP: a protocol revision-1.0 rig, or an "
+                           f"emulator started with --no-setup)")
         raise RigError(f"rig {self.name}: no answer from {self.host}:{self.port} "
                        f"within {self.arm_timeout_s:g} s")
 
@@ -266,7 +304,8 @@ class NetworkRig(Rig):
         self._drain()
 
     def counters(self) -> dict:
-        return dict(self.c, last_status=P.status_names(self.last_status))
+        return dict(self.c, last_status=P.status_names(self.last_status),
+                    realism="forwarded" if self.realism == "forward" else "rig")
 
     def close(self) -> None:
         if self.sock is not None:

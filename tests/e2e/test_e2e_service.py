@@ -93,6 +93,9 @@ def test_queue_follow_download_and_match_simulate(service, tmp_path):
         with pytest.raises(ApiError) as exc:
             c.submit({"record": "atlantis"})
         assert exc.value.status == 422 and "atlantis" in exc.value.detail
+        verdict = c.check({"record": "elcentro", "duration": 2.0, "limits": {"stroke_m": 1e-5}})
+        assert verdict["ok"] is False and verdict["hardware"] is False and verdict["queueable"] is True
+        assert any("stroke" in v for v in verdict["violations"])
     # the Table-2 export has the run
     t2 = svc.http.get(f"/runs/indices.csv?ids={run_id}", headers=svc.headers).text.splitlines()
     assert t2[1].startswith(f"{run_id},elcentro,0.4,clipped-qft,completed,")

@@ -56,18 +56,15 @@ def test_kill_9_of_the_emulator_trips_a_timeout_within_10_ms(emulator, tmp_path)
     # early in the run: on this shared VM a process can be stalled for > 10 ms now and then,
     # which (rightly) trips the run too; the shorter the exposure, the rarer that is
     kill_step = 300
-    killed = []
 
-    def hook(k):
+    def hook(k):   # runs in the loop (its own process for this realtime run)
         if k == kill_step:
             os.kill(proc.pid, signal.SIGKILL)
-            killed.append(k)
 
     res = RunExecutor(prep, rig, tmp_path, step_hook=hook, rt=RtOptions(fifo_priority=50),
                       write_csv=False).run()
     rig.close()
-    assert killed, f"the run ended before the kill: {res.reason}"
-    proc.wait(5)
+    assert proc.wait(5) == -signal.SIGKILL, f"the run ended before the kill: {res.reason}"
     assert res.state is RunState.ABORTED and res.trip.code == "timeout", res.reason
     assert kill_step < res.trip.step <= kill_step + timeout_steps + 1
     assert (res.trip.step - kill_step) * prep.params.dt <= 0.0105

@@ -9,7 +9,9 @@ from starlette.concurrency import run_in_threadpool
 from backend.api.deps import MAX_ID, EngineDep, HubDep, IdPath, SessionDep
 from backend.api.routes.runs import run_status
 from backend.crud import engines as crud
+from backend.crud.errors import Conflict, Forbidden
 from backend.crud.rigs import merged_limits
+from backend.crud.runs import store_late_samples
 from backend.models import RunState
 from backend.schemas.lab import (
     AbortAnswer,
@@ -78,23 +80,41 @@ def start(request: Request, session: SessionDep, hub: HubDep, p: EngineDep, run_
              openapi_extra={"requestBody": {"required": True, "content": {"application/octet-stream": {
                  "schema": {"type": "string", "format": "binary"}}}}})
 async def samples(request: Request, p: EngineDep, run_id: IdPath,
-                  start: int = Query(..., ge=0, le=MAX_ID, description="row index of the first row")):
-    """Raw little-endian float64 rows (n x N_CHANNELS); idempotent by ``start``."""
+                  start: int = Query(..., ge=0, le=MAX_ID, description="row index of the first row"),
+                  engine_id: int | None = Query(None, ge=1, le=MAX_ID,
+                                                description="the sending engine; if given, it must be the "
+                                                            "engine that claimed the run"),
+                  resume: bool = Query(False, description="rows an engine recovers from its spill file "
+                                                          "after a restart: refused (409) while the run is "
+                                                          "still running")):
+    """Raw little-endian float64 rows (n x N_CHANNELS); idempotent by ``start``.
+
+    A run the heartbeat watchdog failed still takes the rows its engine had not sent (the state
+    stays ``failed``; the reason and telemetry count them); any other final run refuses rows (409).
+    """
     body = await request.body()
     hub = request.app.state.hub
 
     def work():
         with request.app.state.sessionmaker() as session:
             run = crud.own_run(session, run_id, p.token.id)
+            if engine_id is not None and run.engine_id != engine_id:
+                raise Forbidden(f"run {run_id} was claimed by engine {run.engine_id}, not engine {engine_id}")
             rows = crud.parse_samples(start, body)
-            if run.state == RunState.running.value:      # viewers first, then storage
-                hub.publish_samples(run_id, start, rows, run.spec.get("dt"))
+            if run.state != RunState.running.value:
+                stored_until = store_late_samples(session, run, start, rows, _actor(p), resume)
+                return stored_until, True, run.reason or f"run is {run.state}", False
+            if resume:   # a restarted engine never writes into a run that still looks alive
+                raise Conflict(f"run {run_id} is still running: resumed samples are taken once its "
+                               f"heartbeat timeout has failed it")
+            hub.publish_samples(run_id, start, rows, run.spec.get("dt"))   # viewers first, then storage
             abort, reason = crud._abort_answer(run)
             stored_until = crud.store_samples(session, run, start, rows)
-            return stored_until, abort, reason
+            return stored_until, abort, reason, True
 
-    stored_until, abort, reason = await run_in_threadpool(work)
-    request.app.state.watchdog.touch(run_id)
+    stored_until, abort, reason, alive = await run_in_threadpool(work)
+    if alive:
+        request.app.state.watchdog.touch(run_id)
     return SamplesAnswer(abort=abort, reason=reason, stored_until=stored_until)
 
 

@@ -1,6 +1,7 @@
 // Schedule an experiment (contracts.md §2): record (built-in or upload with preview), scale,
-// controller/law or a saved QFT design, rig, mode, Ts, duration; batch records x controllers;
-// envelope-check verdict for hardware rigs; 422 messages beside their fields.
+// controller/law or a saved QFT design, rig, mode, Ts, duration, limit overrides; batch records x
+// controllers; envelope-check verdict for hardware rigs (POST /experiments/check, re-run whenever
+// the form changes); 422 messages beside their fields.
 
 import * as api from "../api.js";
 import { field, fmt, h, select, showFieldErrors, toast } from "../dom.js";
@@ -33,6 +34,26 @@ async function hasRoute(path, method) {
 }
 
 const LIMIT_UNITS = { stroke_m: ["stroke", 1000, "mm"], force_n: ["force", 1, "N"], velocity_mps: ["velocity", 1, "m/s"], voltage_max: ["voltage", 1, "V"], drift_m: ["drift", 1000, "mm"] };
+
+// the limit overrides the form offers (rt_engine.safety.Limits keys, SI units as in the spec)
+const LIMIT_FIELDS = [["stroke_m", "Stroke limit [m]"], ["force_n", "Force limit [N]"], ["velocity_mps", "Velocity limit [m/s]"], ["drift_m", "Drift limit [m]"]];
+
+function peaksText(pk) {
+  return Object.entries(LIMIT_UNITS).map(([k, [n, f, u]]) => `${n} ${pk[k] == null ? "—" : fmt(pk[k] * f, 4)} ${u}`).join(", ");
+}
+
+/** The verdict of POST /experiments/check (contracts.md: {ok, rig, hardware, limits, peaks, violations, runs}). */
+export function checkVerdictView(v) {
+  const n = (v.runs || []).length;
+  const violations = (v.violations || []).map((x) => (typeof x === "string" ? x : x.message || JSON.stringify(x)));
+  const head = v.ok
+    ? `Envelope check passes: the predicted response stays inside the limits of ${v.rig} (${limitsText(v.limits)}).`
+    : `Envelope check fails: ${violations.join("; ") || "limits exceeded"}.`;
+  const tail = v.ok ? "" : v.queueable === false ? " The run on this hardware rig would not be queued." : " The engine would trip the run.";
+  return h("div", { id: "envelope-verdict", dataset: { ok: String(!!v.ok) } },
+    h("div", { class: `banner ${v.ok ? "ok" : "error"}` }, head, tail,
+      h("div", { id: "envelope-peaks" }, `Predicted peaks${n > 1 ? ` (the largest over the ${n} runs)` : ""}: ${peaksText(v.peaks || {})}.`)));
+}
 
 function limitsText(limits) {
   return Object.entries(LIMIT_UNITS).filter(([k]) => limits && limits[k] != null)
@@ -93,6 +114,15 @@ export async function render(root, route, session) {
   const dur = field("Duration [s]", h("input", { type: "number", step: "any", min: "0", placeholder: "whole record" }), { name: "duration" });
   const name = field("Experiment name", h("input", { type: "text", placeholder: "optional" }), { name: "name" });
   const prio = field("Priority", h("input", { type: "number", step: "1", value: "0" }), { name: "priority", help: "higher runs first" });
+  const limitFields = LIMIT_FIELDS.map(([k, label]) => [k, field(label, h("input", { type: "number", step: "any", min: "0" }), { name: `limits.${k}` })]);
+  const limitsError = h("div", { class: "field", dataset: { field: "limits" } }, h("span", { class: "field-error", id: "limits-error", role: "alert" }));
+  const limitsBox = h("div", { class: "limit-overrides" }, h("strong", {}, "Limit overrides (optional)"),
+    h("small", { class: "help" }, " only tighter than the rig's (shown greyed); the lab's own limits apply too"),
+    h("div", { class: "inline-fields" }, limitFields.map(([, f]) => f.wrap)), limitsError);
+  const showRigLimits = () => {
+    const r = rigs.get(rig.input.value) || {};
+    for (const [k, f] of limitFields) f.input.placeholder = r.limits && r.limits[k] != null ? String(r.limits[k]) : "";
+  };
 
   const batchRecs = h("div", { class: "batch-records" }, records.map((r) => h("label", { class: "check" }, h("input", { type: "checkbox", value: r.name, name: "batch-record" }), `${r.name}`)));
   const batchCtrls = h("div", { class: "batch-controllers" }, CONTROLLERS.map(([v, t]) => h("label", { class: "check" }, h("input", { type: "checkbox", value: v, name: "batch-controller" }), t)));
@@ -109,7 +139,7 @@ export async function render(root, route, session) {
     h("div", { class: "cols-2" },
       h("fieldset", {}, h("legend", {}, "Ground motion"), rec.wrap, up.wrap, previewDiv, scale.wrap),
       h("fieldset", {}, h("legend", {}, "Control"), ctrl.wrap, design.wrap, h("div", { class: "inline-fields" }, sc.wrap, sign.wrap), couplingWrap),
-      h("fieldset", {}, h("legend", {}, "Rig and timing"), rig.wrap, mode.wrap, h("div", { class: "inline-fields" }, dt.wrap, dur.wrap), envelope),
+      h("fieldset", {}, h("legend", {}, "Rig and timing"), rig.wrap, mode.wrap, h("div", { class: "inline-fields" }, dt.wrap, dur.wrap), limitsBox, envelope),
       h("fieldset", {}, h("legend", {}, "Batch (records × controllers)"),
         h("p", { class: "muted" }, "Tick several to queue one run per combination; unticked means the choice above."),
         h("div", { class: "inline-fields" }, h("div", { class: "field", dataset: { field: "batch.records" } }, h("strong", {}, "Records"), batchRecs, h("span", { class: "field-error" })),
@@ -160,7 +190,12 @@ export async function render(root, route, session) {
   form.addEventListener("change", updateBatch);
   updateBatch();
 
+  let checkSeq = 0; // answers of superseded checks are dropped
+  let checkTimer = null;
+  let checkMarked = false; // the last check marked fields invalid (a 422)
   const updateEnvelope = async () => {
+    clearTimeout(checkTimer);
+    const seq = ++checkSeq;
     const r = rigs.get(rig.input.value);
     envelope.replaceChildren();
     if (!r || !r.hardware) {
@@ -169,14 +204,28 @@ export async function render(root, route, session) {
     }
     mode.input.value = "realtime";
     mode.input.disabled = true;
-    envelope.append(h("p", { class: "muted" }, "Hardware rig: checking the pre-run envelope…"));
+    envelope.append(h("p", { class: "muted", id: "envelope-checking" }, "Hardware rig: checking the pre-run envelope…"));
     if (await hasRoute("/api/v1/experiments/check", "post")) {
       try {
-        const v = await api.post("/experiments/check", spec());
-        envelope.replaceChildren(h("div", { class: `banner ${v.ok ? "ok" : "error"}`, id: "envelope-verdict" },
-          v.ok ? "Envelope check passed: the predicted response stays inside the rig limits." : `Envelope check failed: ${(v.violations || []).map((x) => (typeof x === "string" ? x : x.message || JSON.stringify(x))).join("; ") || v.reason || "limits exceeded"}`));
+        const v = await api.post("/experiments/check", queueBody());
+        if (seq !== checkSeq) return;
+        envelope.replaceChildren(checkVerdictView(v));
+        // a valid spec now: drop what the last check (or a refused queueing) marked
+        if (checkMarked) showFieldErrors(form, {});
+        checkMarked = false;
+        limitsError.querySelector(".field-error").textContent = "";
+        limitsError.classList.remove("invalid");
       } catch (e) {
-        envelope.replaceChildren(h("div", { class: "banner error", id: "envelope-verdict" }, `Envelope check unavailable: ${e.message}`));
+        if (seq !== checkSeq) return;
+        if (e.status === 422) {
+          checkMarked = true;
+          const rest = showFieldErrors(form, e.fieldErrors());
+          const msgs = Object.entries(rest).map(([k, m]) => (k ? `${k}: ${m}` : m));
+          envelope.replaceChildren(h("div", { id: "envelope-verdict" }, h("div", { class: "banner error" },
+            `Envelope check: the spec is not valid${msgs.length ? ` (${msgs.join("; ")})` : " (see the marked fields)"}.`)));
+        } else {
+          envelope.replaceChildren(h("div", { id: "envelope-verdict" }, h("div", { class: "banner error" }, `Envelope check unavailable: ${e.message}`)));
+        }
       }
       return;
     }
@@ -217,7 +266,19 @@ export async function render(root, route, session) {
       btn.disabled = !canOperate;
     }
   }
-  rig.input.addEventListener("change", updateEnvelope);
+  rig.input.addEventListener("change", () => {
+    showRigLimits();
+    updateEnvelope();
+  });
+  // any other edit re-checks a hardware run (debounced; typing fires "input", selects "change")
+  const recheck = (ev) => {
+    if (ev.target === rig.input || !(rigs.get(rig.input.value) || {}).hardware) return;
+    clearTimeout(checkTimer);
+    checkTimer = setTimeout(updateEnvelope, 400);
+  };
+  form.addEventListener("input", recheck);
+  form.addEventListener("change", recheck);
+  showRigLimits();
 
   function spec() {
     const num = (inp) => (inp.value.trim() === "" ? null : Number(inp.value));
@@ -233,7 +294,19 @@ export async function render(root, route, session) {
       duration: num(dur.input),
     };
     if (design.input.value) s.design_id = Number(design.input.value);
+    const limits = {};
+    for (const [k, f] of limitFields) if (f.input.value.trim() !== "") limits[k] = Number(f.input.value);
+    if (Object.keys(limits).length) s.limits = limits;
     return s;
+  }
+
+  /** What "Queue experiment" posts (and the envelope check checks): the spec, batch, name, priority. */
+  function queueBody() {
+    const body = { ...spec(), name: name.input.value.trim(), priority: Number(prio.input.value || 0) };
+    const br = [...form.querySelectorAll("input[name=batch-record]:checked")].map((c) => c.value);
+    const bc = [...form.querySelectorAll("input[name=batch-controller]:checked")].map((c) => c.value);
+    if (br.length || bc.length) body.batch = { records: br, controllers: bc };
+    return body;
   }
 
   form.addEventListener("submit", async (ev) => {
@@ -241,10 +314,7 @@ export async function render(root, route, session) {
     general.textContent = "";
     result.replaceChildren();
     showFieldErrors(form, {});
-    const body = { ...spec(), name: name.input.value.trim(), priority: Number(prio.input.value || 0) };
-    const br = [...form.querySelectorAll("input[name=batch-record]:checked")].map((c) => c.value);
-    const bc = [...form.querySelectorAll("input[name=batch-controller]:checked")].map((c) => c.value);
-    if (br.length || bc.length) body.batch = { records: br, controllers: bc };
+    const body = queueBody();
     submit.disabled = true;
     try {
       const exp = await api.post("/experiments", body);

@@ -10,7 +10,7 @@ from fastapi.routing import APIRoute
 
 MUTATING = {"POST", "PUT", "PATCH", "DELETE"}
 PUBLIC_MUTATIONS = {"/api/v1/auth/token"}            # login itself
-VIEWER_MUTATIONS = {"/api/v1/auth/logout"}           # revoking one's own token
+VIEWER_MUTATIONS = {"/api/v1/auth/logout", "/api/v1/experiments/check"}   # own token; a check stores nothing
 
 
 def _routes(app):
