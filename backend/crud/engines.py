@@ -204,7 +204,8 @@ def finish(session: Session, run: Run, body, actor: str) -> Run:
     res = session.execute(update(Run).where(Run.id == run.id, Run.state == RunState.running.value).values(
         state=body.state, reason=reason if body.state != "aborted" or reason else run.reason,
         trip_step=body.trip_step, telemetry=body.telemetry, finished_at=now,
-        progress=1.0 if body.state == "completed" else run.progress))
+        progress=1.0 if body.state == "completed" else run.progress,
+        step=max(run.step or 0, body.n_samples - 1)))   # a fast run may end before its first heartbeat
     if res.rowcount != 1:
         session.rollback()
         raise Conflict(f"run {run.id} is not running")

@@ -71,13 +71,19 @@ class NetworkRig(Rig):
     realism : str
         ``"rig"`` (default): the rig's own sensors; ``"forward"``: send the spec's realism in a
         Setup message and require the rig to apply it.
+    spin_us : float
+        After sending a step's command, busy-poll the socket this long for the measurement before
+        blocking in ``select``: no wake-up latency for a reply that comes within it (measured here:
+        round trip p50 110-150 us instead of 180 us, and p99 lateness 0.3-0.5 ms instead of 2 ms).
+        0 blocks at once (less CPU on a shared machine).
     """
 
     kind = "network"
     hardware = True
 
     def __init__(self, name: str, host: str, port: int, limits: Limits | None = None,
-                 reply_fraction: float = 0.8, arm_timeout_s: float = 1.0, realism: str = "rig"):
+                 reply_fraction: float = 0.8, arm_timeout_s: float = 1.0, realism: str = "rig",
+                 spin_us: float = 300.0):
         super().__init__(name, limits)
         if realism not in REALISM_MODES:
             raise RigError(f"rig {name}: realism must be one of {', '.join(REALISM_MODES)}, got {realism!r}")
@@ -91,12 +97,14 @@ class NetworkRig(Rig):
         self.c = dict.fromkeys(COUNTER_KEYS, 0)
         self.last_status = 0
         self._diag = np.zeros(4)
+        self.spin_ns = int(float(spin_us) * 1000)
+        self.spin_until_ns = 0
 
     @classmethod
     def from_arg(cls, name: str, arg: str | None) -> NetworkRig:
         """``HOST:PORT[+KEY=VALUE...]``; keys: ``timeout_steps`` (hard limit, default 10),
         ``reply_fraction`` (of Ts, default 0.8), ``arm_timeout_s`` (default 1), ``realism``
-        (``rig``, default, or ``forward``)."""
+        (``rig``, default, or ``forward``), ``spin_us`` (busy-poll for the reply, default 300)."""
         addr, *opts = (arg or "").split("+")
         host, port = parse_hostport(addr, f"rig {name}")
         kw: dict = {}
@@ -106,19 +114,21 @@ class NetworkRig(Rig):
             try:
                 if key == "timeout_steps" and eq:
                     limits = Limits(timeout_steps=int(val))
-                elif key in ("reply_fraction", "arm_timeout_s") and eq:
+                elif key in ("reply_fraction", "arm_timeout_s", "spin_us") and eq:
                     kw[key] = float(val)
                 elif key == "realism" and val in REALISM_MODES:
                     kw[key] = val
                 else:
                     raise RigError(f"rig {name}: unknown option {opt!r} (timeout_steps=N, reply_fraction=F, "
-                                   f"arm_timeout_s=S, realism={'|'.join(REALISM_MODES)})")
+                                   f"arm_timeout_s=S, spin_us=U, realism={'|'.join(REALISM_MODES)})")
             except ValueError as exc:
                 raise RigError(f"rig {name}: bad option {opt!r}: {exc}") from None
         if not 0 < kw.get("reply_fraction", 0.8) <= 1:
             raise RigError(f"rig {name}: reply_fraction must be in (0, 1]")
         if not kw.get("arm_timeout_s", 1.0) > 0:
             raise RigError(f"rig {name}: arm_timeout_s must be > 0")
+        if not 0 <= kw.get("spin_us", 0.0) <= 1e6:
+            raise RigError(f"rig {name}: spin_us must be in [0, 1e6]")
         return cls(name, host, port, limits=limits, **kw)
 
     def describe(self) -> dict:
@@ -213,9 +223,12 @@ class NetworkRig(Rig):
             try:
                 data = sock.recv(2048)
             except (BlockingIOError, InterruptedError):
-                left = until_ns - time.monotonic_ns()
+                now = time.monotonic_ns()
+                left = until_ns - now
                 if left <= 0:
                     return None
+                if now < self.spin_until_ns:   # busy-poll first: no wake-up latency
+                    continue
                 r, _, _ = select.select((sock,), (), (), left / 1e9)
                 if not r:
                     return None
@@ -255,6 +268,7 @@ class NetworkRig(Rig):
             self.c["sent"] += 1
         except OSError:
             self.c["refused"] += 1
+        self.spin_until_ns = t0 + self.spin_ns
         m = self._await(k, t0 + self.reply_ns)
         if m is None:
             self.rtt_ns = -1

@@ -186,4 +186,6 @@ def shot(page, name: str):
     stray = page.evaluate(STRAY_TEXT)
     assert not stray, f"{name}: stray text nodes {stray}"
     SHOTS.mkdir(parents=True, exist_ok=True)
+    # a full-page shot of a scrolled page draws the sticky header where it stuck, over the content
+    page.evaluate("window.scrollTo(0, 0)")
     page.screenshot(path=str(SHOTS / f"{name}.png"), full_page=True)

@@ -103,6 +103,7 @@ def test_make_rig_parses_names_and_arguments():
     ("n=network:h:99999", "bad address"),
     ("n=network:h:x", "port must be an integer"), ("virtual:x", "takes no argument"),
     ("9bad=virtual", "bad name"), ("n=network:h:1+speed=9", "unknown option"),
+    ("n=network:h:1+spin_us=-1", "spin_us"),
     ("n=network:h:1+timeout_steps=x", "bad option"), ("n=network:h:1+reply_fraction=2", "reply_fraction"),
     ("virtual,virtual", "duplicate"), ("", "no rig"),
 ])

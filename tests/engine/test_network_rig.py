@@ -29,11 +29,12 @@ SPEC = {"record": "elcentro", "duration": 3.0, "mode": "realtime"}
 INDEX_RTOL = 0.05
 
 
-def test_emulator_run_matches_the_virtual_rig_within_tolerance(emulator, tmp_path):
+@pytest.mark.parametrize("spin_us", [300.0, 0.0], ids=["busy-poll", "blocking"])
+def test_emulator_run_matches_the_virtual_rig_within_tolerance(emulator, tmp_path, spin_us):
     # SCHED_FIFO where permitted (as on a lab PC); the shared VM can still stall a process for
     # tens of ms, hence the long watchdog and timeout here (both are tested on their own below)
     _, port = emulator(watchdog_ms=2000, rt_priority=50)
-    rig = NetworkRig("net1", "127.0.0.1", port, limits=Limits(timeout_steps=4000))
+    rig = NetworkRig("net1", "127.0.0.1", port, limits=Limits(timeout_steps=4000), spin_us=spin_us)
     prep = prepare_run(SPEC, rig)
     res = RunExecutor(prep, rig, tmp_path, rt=RtOptions(fifo_priority=50), write_csv=False).run()
     rig.close()

@@ -104,6 +104,7 @@ def test_finish_stores_indices_and_409_after(client, operator, engine_headers, e
     assert got["state"] == "completed" and got["indices"]["J6"] == 300.0
     run = client.get(f"/api/v1/runs/{rid}", headers=operator).json()
     assert run["telemetry"] == {"deadline_misses": 0} and run["progress"] == 1.0 and run["reason"] is None
+    assert run["step"] == 100   # steps done = samples - 1, even with no heartbeat in between
     csv = client.get(f"/api/v1/runs/indices.csv?ids={rid}", headers=operator).text.splitlines()
     assert csv[0].startswith("run_id,record,scale,controller,state,J1 [-]") and "J6 [N]" in csv[0]
     assert csv[1].split(",")[:5] == [str(rid), "elcentro", "0.4", "clipped-qft", "completed"]
