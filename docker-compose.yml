@@ -39,6 +39,10 @@ services:
   rig-emulator:
     build: .
     command: ["qftlab", "rig-emulator", "--host", "0.0.0.0", "--port", "9000"]
+    # SCHED_FIFO for the paced processes where the host allows it (the engine falls back if not)
+    cap_add: [SYS_NICE]
+    ulimits:
+      rtprio: 90
 
   engine:
     build: .
@@ -47,6 +51,9 @@ services:
     command: ["qftlab", "engine", "--backend", "http://backend:8000", "--token-file", "/var/qftlab/engine-token",
               "--name", "compose-engine", "--rig", "virtual,emulator=network:rig-emulator:9000",
               "--work-dir", "/var/qftlab/engine"]
+    cap_add: [SYS_NICE]
+    ulimits:
+      rtprio: 90
     volumes:
       - qftlab-home:/var/qftlab
     depends_on:

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -73,3 +75,37 @@ def test_envelope_refusal_on_a_hardware_rig_exits_2(tmp_path):
                                                  "limits": {"force_n": 300}}))
     r = _engine("--run", str(tmp_path / "s.json"), "--rig", "net1=network:127.0.0.1:9")
     assert r.returncode == 2 and "envelope" in r.stderr and "force" in r.stderr, r.stderr
+
+
+@pytest.mark.parametrize("sig,words", [(signal.SIGTERM, "engine stopped (SIGTERM)"),
+                                       (signal.SIGINT, "engine interrupted (SIGINT)")], ids=["TERM", "INT"])
+def test_a_signal_to_the_engine_e_stops_its_loop_process_and_keeps_the_samples(tmp_path, sig, words):
+    """The paced loop runs in a child process; a signal to the engine reaches it as an e-stop
+    through shared memory, and the engine still writes every sample up to the trip."""
+    spec = {"record": "elcentro", "duration": 30.0, "mode": "realtime"}
+    (tmp_path / "s.json").write_text(json.dumps(spec))
+    out = tmp_path / "o"
+    proc = subprocess.Popen([sys.executable, "-m", "qftlab", "engine", "--run", str(tmp_path / "s.json"),
+                             "--out", str(out), "--no-csv"], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        time.sleep(4.0)   # past start-up (imports, the uncontrolled reference) into the run
+        assert proc.poll() is None, proc.communicate()
+        proc.send_signal(sig)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 1, stderr
+    summary = json.loads(stdout.strip().splitlines()[-1])
+    assert summary["state"] == "aborted" and words in summary["reason"]
+    n = summary["n_samples"]
+    assert 1 < n < 60001   # stopped mid-run
+    signals = np.load(out / "signals.npy")
+    assert signals.shape[0] == n and np.isfinite(signals).all()
+    prep = prepare_run(spec, VirtualRig())
+    np.testing.assert_array_equal(signals, predict(prep.params, prep.ag)[:n])
+    tel = json.loads((out / "telemetry.json").read_text())
+    assert tel["isolation"] == "process" and tel["loop_process"] == "exit code 0"
+    assert "sched_fifo" in tel["rt"]   # tried by default (80 where permitted, else the reason)
