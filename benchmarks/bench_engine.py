@@ -3,7 +3,8 @@
 1. virtual rig, realtime, N s: missed deadlines, lateness and compute percentiles -- with the
    loop in its own process (the engine's default) and, for comparison in the same run, as a thread
    beside the writer and sender (``--no-thread``: skip that one);
-2. rig emulator over loopback UDP, realtime, N s: the same plus round-trip percentiles.
+2. rig emulator over loopback UDP, realtime, N s: the same plus round-trip percentiles, with the
+   emulator blocking for each command (``--spin-us 0``) and polling around its due time (150).
 
 Baselines measured in the same run: a bare paced loop doing nothing (the machine's own
 scheduling jitter) and a bare UDP echo process (the machine's own loopback round trip); the
@@ -223,32 +224,37 @@ def main() -> int:
         brtt = baseline_rtt(echo_port, 4000)
         print(f"baseline bare UDP echo round trip: {pct(brtt)}")
 
-        emu_port = _free_port()
-        cmd = [sys.executable, "-m", "qftlab", "rig-emulator", "--port", str(emu_port),
-               "--watchdog-ms", "5000"]
-        emu = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
-        procs.append(emu)
-        emu.stdout.readline()
-        _set_rt(emu.pid, side_cpu, side_prio)
-        # no timeout trip here: the point is the round-trip statistics of the whole run
-        rig = NetworkRig("emu", "127.0.0.1", emu_port, limits=Limits(timeout_steps=10**9))
-        res, tel, wall, n = paced_run(rig, a.seconds, sink_port, rt)
-        rig.close()
-        late = tel.late_ns[:n]
-        rtt = tel.rtt_ns[:n]
-        rtt = rtt[rtt >= 0]
-        missed = int((late > tel.ts_ns).sum())
-        c = res.telemetry["counters"]
-        print(f"rig emulator over UDP, streamed: {res.state.value}"
-              f"{'' if res.reason is None else ' (' + res.reason + ')'}, {n} steps in {wall:.1f} s; "
-              f"missed deadlines {missed}; missed replies {c['missed']} "
-              f"(longest run {c['max_consecutive_missed']})")
-        print(f"  lateness {pct(late)}")
-        print(f"  round trip {pct(rtt)}")
-        if rtt.size:
-            r99 = np.percentile(rtt, 99) / 1e3
-            print(f"  p99 RTT / baseline echo p99: {r99 / max(np.percentile(brtt, 99) / 1e3, 1e-3):.2f}; "
-                  f"target p99 RTT <= 100 us: {'met' if r99 <= 100 else 'NOT met'}")
+        for emu_spin in (0, 150):   # the emulator blocking for each command, then polling around it
+            emu_port = _free_port()
+            cmd = [sys.executable, "-m", "qftlab", "rig-emulator", "--port", str(emu_port),
+                   "--watchdog-ms", "5000", "--spin-us", str(emu_spin)]
+            emu = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+            procs.append(emu)
+            emu.stdout.readline()
+            _set_rt(emu.pid, side_cpu, side_prio)
+            # no timeout trip here: the point is the round-trip statistics of the whole run
+            rig = NetworkRig("emu", "127.0.0.1", emu_port, limits=Limits(timeout_steps=10**9))
+            res, tel, wall, n = paced_run(rig, a.seconds, sink_port, rt)
+            rig.close()
+            late = tel.late_ns[:n]
+            rtt = tel.rtt_ns[:n]
+            rtt = rtt[rtt >= 0]
+            missed = int((late > tel.ts_ns).sum())
+            c = res.telemetry["counters"]
+            print(f"rig emulator over UDP (--spin-us {emu_spin}), streamed: {res.state.value}"
+                  f"{'' if res.reason is None else ' (' + res.reason + ')'}, {n} steps in {wall:.1f} s; "
+                  f"missed deadlines {missed}; missed replies {c['missed']} "
+                  f"(longest run {c['max_consecutive_missed']})")
+            print(f"  lateness {pct(late)}")
+            print(f"  round trip {pct(rtt)}")
+            if rtt.size:
+                r99 = np.percentile(rtt, 99) / 1e3
+                print(f"  p99 RTT / baseline echo p99: "
+                      f"{r99 / max(np.percentile(brtt, 99) / 1e3, 1e-3):.2f}; "
+                      f"target p99 RTT <= 100 us: {'met' if r99 <= 100 else 'NOT met'}")
+            emu.terminate()   # it prints its counters on stderr
+            emu.wait(10)
+            procs.remove(emu)
     finally:
         for p in procs:
             p.terminate()

@@ -68,11 +68,17 @@ class RigEmulator:
         Apply the engine's Setup messages (protocol revision 1.1); False drops them.
     physics : callable
         ``physics(dt, realism) -> obj`` with ``obj.step(xp_des, v_cmd) -> (xp_cmd, xp, vp, f_d, u_f, z)``.
+    spin_us : float
+        While a session is armed, busy-poll the socket from ``spin_us`` before to ``spin_us`` after
+        the next command is due (the last one's arrival + Ts), blocking in ``select`` otherwise:
+        a command arriving in that window is answered without the wake-up latency of an idle CPU,
+        and the emulator still sleeps part of every step (a CPU spinning all the time under
+        SCHED_FIFO would be throttled by the kernel). 0 (default) always blocks.
     """
 
     def __init__(self, host: str = "127.0.0.1", port: int = 0, watchdog_ms: float = 10.0,
                  physics: Callable = default_physics, realism: Realism | None = None,
-                 delay_s: float | None = None, accept_setup: bool = True):
+                 delay_s: float | None = None, accept_setup: bool = True, spin_us: float = 0.0):
         if not (0 <= int(port) <= 65535):
             raise ValueError(f"port: must be in 0..65535, got {port}")
         if not watchdog_ms > 0:
@@ -87,6 +93,9 @@ class RigEmulator:
         self.own_realism = realism if realism is not None else Realism()
         self.delay_s = delay_s
         self.accept_setup = bool(accept_setup)
+        if not (math.isfinite(spin_us) and 0 <= spin_us <= 1e6):
+            raise ValueError(f"spin_us: must be in [0, 1e6] us, got {spin_us}")
+        self.spin_ns = int(spin_us * 1000)
         self.sock: socket.socket | None = None
         self.stop_event = threading.Event()
         self.counters = {"commands": 0, "bad": 0, "stale": 0, "sessions": 0, "watchdog_trips": 0,
@@ -102,6 +111,7 @@ class RigEmulator:
         self.hold = False
         self.phys = None
         self.last_ns = 0
+        self.ts_ns = 0         # the session's loop step (from the arming command)
         self.meas = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)   # xp_cmd, xp, vp, f_d, u_f, z
         self.xp_hold = 0.0
         self.setup_applied = False   # this session runs with the engine's Setup
@@ -212,6 +222,7 @@ class RigEmulator:
             self.setup_applied = setup is not None
             self.counters["setups_applied"] += int(self.setup_applied)
             self.armed = True
+            self.ts_ns = int(dt * 1e9)
             self.last_seq = cmd.seq
             self.last_ns = now_ns
             self.counters["sessions"] += 1
@@ -252,19 +263,27 @@ class RigEmulator:
         """Serve until ``stop_event`` is set (checked at least every millisecond)."""
         if self.sock is None:
             self.bind()
-        sock = self.sock
+        sock, mono, spin = self.sock, time.monotonic_ns, self.spin_ns
         while not self.stop_event.is_set():
-            r, _, _ = select.select([sock], [], [], 0.001)
-            if r:
-                while True:
-                    try:
-                        data, addr = sock.recvfrom(2048)
-                    except (BlockingIOError, InterruptedError):
-                        break
-                    except OSError:
-                        break
-                    self.handle(data, addr, time.monotonic_ns())
-            self.check_watchdog(time.monotonic_ns())
+            now = mono()
+            wait_ns = 1_000_000   # at most 1 ms between watchdog checks
+            if spin and self.armed and self.ts_ns and self.last_ns:
+                due = self.last_ns + self.ts_ns   # the next command, about
+                if now < due - spin:
+                    wait_ns = min(wait_ns, due - spin - now)
+                elif now < due + spin:
+                    wait_ns = 0   # in the window: poll without blocking
+            if wait_ns:
+                select.select([sock], [], [], wait_ns / 1e9)
+            while True:
+                try:
+                    data, addr = sock.recvfrom(2048)
+                except (BlockingIOError, InterruptedError):
+                    break
+                except OSError:
+                    break
+                self.handle(data, addr, mono())
+            self.check_watchdog(mono())
 
     def close(self) -> None:
         if self.sock is not None:

@@ -27,6 +27,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--rt-priority", type=int, default=None, metavar="P",
                    help="run under SCHED_FIFO priority P (1-99) if permitted (a rig controller is a "
                         "real-time task)")
+    p.add_argument("--spin-us", type=float, default=0.0, metavar="U",
+                   help="while armed, busy-poll this long after each command before blocking (default 0: "
+                        "block; a spinning emulator takes a whole CPU during a run)")
     g = p.add_argument_group("sensor realism (the rig's own; same model as the virtual rig's spec.realism)")
     g.add_argument("--lvdt-noise-m", type=float, default=0.0, metavar="M",
                    help="std of white Gaussian noise on the LVDT (measured piston displacement), m")
@@ -111,9 +114,11 @@ def run(args) -> int:
         raise CliError(f"--port: must be in 0..65535, got {args.port}")
     if not (math.isfinite(args.watchdog_ms) and args.watchdog_ms > 0):
         raise CliError(f"--watchdog-ms: must be > 0, got {args.watchdog_ms}")
+    if not (math.isfinite(args.spin_us) and 0 <= args.spin_us <= 1e6):
+        raise CliError(f"--spin-us: must be a number of microseconds in [0, 1e6], got {args.spin_us}")
     try:
         emu = RigEmulator(args.host, args.port, args.watchdog_ms, realism=realism, delay_s=delay_s,
-                          accept_setup=not args.no_setup)
+                          accept_setup=not args.no_setup, spin_us=args.spin_us)
     except ValueError as exc:
         raise CliError(str(exc)) from None
     try:

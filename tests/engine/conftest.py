@@ -9,9 +9,9 @@ def emulator():
     """A `qftlab rig-emulator` subprocess; yields (proc, port)."""
     procs = []
 
-    def _start(watchdog_ms: float = 10.0, rt_priority: int | None = None):
+    def _start(watchdog_ms: float = 10.0, rt_priority: int | None = None, spin_us: float = 0.0):
         port = free_port()
-        proc = start_emulator(port, watchdog_ms, rt_priority)
+        proc = start_emulator(port, watchdog_ms, rt_priority, spin_us)
         procs.append(proc)
         return proc, port
 

@@ -54,9 +54,12 @@ def wait_line(proc: subprocess.Popen, needle: str, timeout: float = 60.0) -> str
     raise AssertionError(f"no {needle!r} within {timeout} s: {lines}")
 
 
-def start_emulator(port: int, watchdog_ms: float = 10.0, rt_priority: int | None = None) -> subprocess.Popen:
+def start_emulator(port: int, watchdog_ms: float = 10.0, rt_priority: int | None = None,
+                   spin_us: float = 0.0) -> subprocess.Popen:
     """`qftlab rig-emulator` as a subprocess, returned once it printed its ready line."""
     extra = [] if rt_priority is None else ["--rt-priority", str(rt_priority)]
+    if spin_us:
+        extra += ["--spin-us", str(spin_us)]
     args = ["rig-emulator", "--port", str(port), "--watchdog-ms", str(watchdog_ms), *extra]
     proc = subprocess.Popen(QFTLAB + args,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(), cwd=ROOT,

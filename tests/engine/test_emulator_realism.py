@@ -321,7 +321,8 @@ def test_a_paced_engine_run_forwards_the_specs_realism(rig_emulator, tmp_path):
     (["--adc-bits", "33"], "--adc-bits"), (["--delay-steps", "-1"], "--delay-steps"),
     (["--delay-steps", "10001"], "--delay-steps"), (["--delay-ms=-0.5"], "--delay-ms"),
     (["--seed", "-3"], "--seed"), (["--lvdt-range-m", "0"], "--lvdt-range-m"),
-    (["--loadcell-range-n=-5"], "--loadcell-range-n"),
+    (["--loadcell-range-n=-5"], "--loadcell-range-n"), (["--spin-us=-1"], "--spin-us"),
+    (["--spin-us", "nan"], "--spin-us"),
 ])
 def test_bad_realism_options_exit_2_naming_the_option(capsys, args, option):
     assert main(["rig-emulator", "--port", "0", *args]) == 2

@@ -29,11 +29,12 @@ SPEC = {"record": "elcentro", "duration": 3.0, "mode": "realtime"}
 INDEX_RTOL = 0.05
 
 
-@pytest.mark.parametrize("spin_us", [300.0, 0.0], ids=["busy-poll", "blocking"])
-def test_emulator_run_matches_the_virtual_rig_within_tolerance(emulator, tmp_path, spin_us):
+@pytest.mark.parametrize("spin_us,emu_spin_us", [(300.0, 0.0), (0.0, 0.0), (300.0, 150.0)],
+                         ids=["engine-polls", "both-block", "both-poll"])
+def test_emulator_run_matches_the_virtual_rig_within_tolerance(emulator, tmp_path, spin_us, emu_spin_us):
     # SCHED_FIFO where permitted (as on a lab PC); the shared VM can still stall a process for
     # tens of ms, hence the long watchdog and timeout here (both are tested on their own below)
-    _, port = emulator(watchdog_ms=2000, rt_priority=50)
+    _, port = emulator(watchdog_ms=2000, rt_priority=50, spin_us=emu_spin_us)
     rig = NetworkRig("net1", "127.0.0.1", port, limits=Limits(timeout_steps=4000), spin_us=spin_us)
     prep = prepare_run(SPEC, rig)
     res = RunExecutor(prep, rig, tmp_path, rt=RtOptions(fifo_priority=50), write_csv=False).run()
@@ -84,14 +85,16 @@ def fake_rig():
 
 
 def test_bad_datagrams_are_counted_ignored_and_the_silence_trips(fake_rig, tmp_path):
-    rig = NetworkRig("bad", "127.0.0.1", fake_rig)
-    n_timeout = 5
+    rig = NetworkRig("bad", "127.0.0.1", fake_rig, limits=Limits(timeout_steps=40))
+    # 20 ms: this shared VM stalls a process for a few ms every second or so (bench_engine's bare
+    # loop), and a stall of the fake rig as long as the timeout would trip the run before step 100
+    n_timeout = 40
     prep = prepare_run(dict(SPEC, duration=1.0, limits={"timeout_steps": n_timeout}), rig)
     res = RunExecutor(prep, rig, tmp_path, write_csv=False).run()
     rig.close()
     c = res.telemetry["counters"]
     assert res.state is RunState.ABORTED and res.trip.code == "timeout"
-    # silent from step 100: the 5th consecutive step without a valid measurement trips
+    # silent from step 100: the 40th consecutive step without a valid measurement trips
     assert 100 + n_timeout - 3 <= res.trip.step <= 100 + n_timeout - 1
     for key in ("garbage", "crc", "nan", "replayed", "out_of_order", "stale"):
         assert c[key] >= 1, (key, c)
