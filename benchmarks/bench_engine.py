@@ -7,13 +7,14 @@
    emulator blocking for each command (``--spin-us 0``) and polling around its due time (150).
 
 Baselines measured in the same run: a bare paced loop doing nothing (the machine's own
-scheduling jitter) and a bare UDP echo process (the machine's own loopback round trip); the
+scheduling jitter; interleaved with the virtual-rig runs in segments of 10 s) and a bare UDP
+echo process (the machine's own loopback round trip); the
 engine's figures are also printed as ratios to them. Targets: 0 missed deadlines, p99 lateness
 <= 50 us, p99 UDP round trip <= 100 us.
 
     .venv/bin/python benchmarks/bench_engine.py [--seconds 60] [--rt]
 
-``--rt``: loop thread pinned to the last CPU under SCHED_FIFO 80, emulator pinned to CPU 0 under
+``--rt``: the loop pinned to the last CPU under SCHED_FIFO 80, emulator and echo pinned to CPU 0 under
 SCHED_FIFO 70 (if permitted).
 """
 
@@ -195,26 +196,41 @@ def main() -> int:
     sink_port = _free_port(socket.SOCK_STREAM)
     procs = [_spawn("sink", sink_port, side_cpu, None)]
     try:
-        base_s = min(10.0, a.seconds)
-        bl = baseline_pacing(base_s, rt)
-        print(f"baseline bare paced loop ({base_s:g} s): lateness {pct(bl)}; "
-              f"missed {int((bl > 500_000).sum())}")
-
+        # The VM's stalls come and go over minutes, so the bare loop and the two loop placements
+        # are measured interleaved, in segments of at most 10 s, for the same total time each:
+        # all three see the same machine.
+        seg = min(10.0, a.seconds)
+        n_seg = max(1, round(a.seconds / seg))
+        isos = ("process",) if a.no_thread else ("process", "thread")
+        acc = {k: {"late": [], "comp": [], "states": set(), "wall": 0.0} for k in isos}
+        bls, applied, upload_errors = [], None, 0
+        for _ in range(n_seg):
+            bls.append(baseline_pacing(seg, rt))
+            for iso in isos:
+                rti = dataclasses.replace(rt, isolation=iso)
+                res, tel, wall, n = paced_run(VirtualRig(), seg, sink_port, rti)
+                acc[iso]["late"].append(tel.late_ns[:n].copy())
+                acc[iso]["comp"].append(tel.compute_ns[:n].copy())
+                acc[iso]["states"].add(res.state.value)
+                acc[iso]["wall"] += wall
+                applied, upload_errors = res.telemetry["rt"], upload_errors + res.telemetry["upload_errors"]
+        bl = np.concatenate(bls)
+        print(f"baseline bare paced loop ({n_seg} x {seg:g} s, interleaved): lateness {pct(bl)}; "
+              f"missed {int((bl > 500_000).sum())} of {bl.size}")
         p99s = {}
-        for iso in ("process",) if a.no_thread else ("process", "thread"):
-            rti = dataclasses.replace(rt, isolation=iso)
-            res, tel, wall, n = paced_run(VirtualRig(), a.seconds, sink_port, rti)
-            late, comp = tel.late_ns[:n], tel.compute_ns[:n]
-            missed = int((late > tel.ts_ns).sum())
+        for iso in isos:
+            late, comp = np.concatenate(acc[iso]["late"]), np.concatenate(acc[iso]["comp"])
+            missed = int((late > 500_000).sum())
             p99 = p99s[iso] = np.percentile(late, 99) / 1e3
-            print(f"virtual rig, streamed, loop in a {iso}: {res.state.value}, {n} steps in {wall:.1f} s; "
+            print(f"virtual rig, streamed, loop in a {iso} ({n_seg} x {seg:g} s runs, interleaved): "
+                  f"{'/'.join(sorted(acc[iso]['states']))}, {late.size} steps in {acc[iso]['wall']:.1f} s; "
                   f"missed deadlines {missed}")
             print(f"  lateness {pct(late)}")
             print(f"  compute  {pct(comp)}")
             print(f"  p99 lateness / baseline p99: {p99 / max(np.percentile(bl, 99) / 1e3, 1e-3):.2f}; "
                   f"target p99 <= 50 us: {'met' if p99 <= 50 else 'NOT met'}; "
                   f"0 missed: {'met' if missed == 0 else 'NOT met'}")
-            print(f"  rt applied: {res.telemetry['rt']}; upload errors {res.telemetry['upload_errors']}")
+        print(f"  rt applied: {applied}; upload errors {upload_errors}")
         if "thread" in p99s:
             ratio = p99s["process"] / max(p99s["thread"], 1e-3)
             print(f"  p99 lateness, loop process / loop thread: {ratio:.2f}")
