@@ -303,8 +303,11 @@ class RunExecutor:
             self.loop_status = status
             if out is None:   # the loop process died: whatever it did, make the rig safe
                 self.error = f"loop process died ({status})"
+                head = self.head
                 try:
+                    self.rig.resume_after_loop(self._ring[(head - 1) & self._mask].copy(), head)
                     self.rig.safe_stop()
+                    self.rig.finish()
                 except Exception:  # noqa: BLE001 - safe_stop must never take the engine down
                     pass
                 return

@@ -95,6 +95,11 @@ class Rig(ABC):
     def step(self, k: int, row: np.ndarray) -> None:
         """Advance one loop step to sample ``k`` (1-based) and write its row; raise `RigTrip`."""
 
+    def resume_after_loop(self, last_row: np.ndarray, next_step: int) -> None:  # noqa: B027
+        """The loop ran in another process, which died after publishing ``last_row`` (``next_step``
+        may already have been sent to the rig): bring this copy of the driver in line so that
+        the rig takes the ``safe_stop`` and ``finish`` that follow. Default: nothing to do."""
+
     def safe_stop(self, estop: bool = False) -> None:  # noqa: B027 - optional hook
         """Voltage 0 and actuator hold (``estop``: the trip was an e-stop). Must not raise."""
 

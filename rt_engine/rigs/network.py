@@ -17,6 +17,7 @@ message before each arming command and refuses to start unless the rig confirms 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import select
@@ -35,6 +36,7 @@ __all__ = ["NetworkRig", "parse_hostport", "REALISM_MODES"]
 REALISM_MODES = ("rig", "forward")
 
 _IVC = CHANNEL_INDEX["v_cmd"]
+_IXP = CHANNEL_INDEX["xp"]
 COUNTER_KEYS = ("sent", "received", "valid", "garbage", "crc", "nan", "stale", "replayed", "out_of_order",
                 "missed", "refused", "max_consecutive_missed")
 
@@ -304,7 +306,15 @@ class NetworkRig(Rig):
                 self.sock.send(P.encode_command(self.session, self.seq, flags, self.seq * self.dt, xp, 0.0))
             except OSError:
                 pass
-            self._await(self.seq, time.monotonic_ns() + self.reply_ns)
+            m = self._await(self.seq, time.monotonic_ns() + self.reply_ns)
+            if m is not None:   # the rig took it: its status says so (hold, safe...)
+                self.last_status = m.status
+
+    def resume_after_loop(self, last_row: np.ndarray, next_step: int) -> None:
+        # the rig answers only higher sequence numbers; hold where the piston last was measured
+        self.seq = max(self.seq, int(next_step))
+        if self.meas is not None and math.isfinite(last_row[_IXP]):
+            self.meas = dataclasses.replace(self.meas, xp=float(last_row[_IXP]))
 
     def safe_stop(self, estop: bool = False) -> None:
         if self.sock is None:

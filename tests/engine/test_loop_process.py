@@ -132,3 +132,28 @@ def _alive(pid: int) -> bool:
 def test_isolation_is_checked():
     with pytest.raises(ValueError, match="isolation"):
         RtOptions(isolation="fiber")
+
+
+def test_a_dying_loop_process_leaves_a_network_rig_holding_not_waiting_for_its_watchdog(emulator, tmp_path):
+    """The engine's copy of the network rig never saw the loop's sequence numbers; it must catch up
+    so the rig takes its hold and end commands at once (the rig's watchdog is only the backstop)."""
+    from rt_engine.rigs import protocol as P
+    from rt_engine.rigs.network import NetworkRig
+    from rt_engine.safety import Limits
+
+    _, port = emulator(watchdog_ms=5000, rt_priority=50)   # a watchdog far too slow to be what holds it
+    rig = NetworkRig("net1", "127.0.0.1", port, limits=Limits(timeout_steps=4000))
+    prep = prepare_run(dict(SPEC, duration=3.0), rig)
+
+    def hook(k):   # runs in the loop process
+        if k == 500:
+            os.kill(os.getpid(), signal.SIGKILL)
+
+    res = RunExecutor(prep, rig, tmp_path, step_hook=hook, rt=RtOptions(fifo_priority=50),
+                      write_csv=False).run()
+    rig.close()
+    assert res.state is RunState.FAILED and "loop process died" in res.reason
+    assert res.n_samples == 501
+    # the last answer the engine got is the rig's reply to its hold/end command: holding
+    assert rig.last_status & P.STATUS_HOLD, P.status_names(rig.last_status)
+    assert "hold" in res.telemetry["counters"]["last_status"]
