@@ -181,6 +181,18 @@ STRAY_TEXT = """() => { const out = [];
   return out; }"""
 
 
+def open_schedule_on_the_emulator(page, lab, duration: str = "2"):
+    """Signed in, on the schedule page, the hardware rig (``qftlab serve``'s rig emulator) chosen:
+    the mode is forced to real time."""
+    sign_in(page, lab)
+    page.wait_for_selector("#who")
+    page.goto(lab.base + "/#/schedule")
+    page.wait_for_selector("#schedule-form")
+    page.fill("input[name=duration]", duration)
+    page.select_option("select[name=rig]", "emulator")
+    assert page.input_value("select[name=mode]") == "realtime"
+
+
 def shot(page, name: str):
     """Screenshot to artifacts/screenshots/NAME.png, after checking no stray null/undefined is printed."""
     stray = page.evaluate(STRAY_TEXT)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import pytest
-from conftest import ADMIN_PW, shot, sign_in, wait_for
+from conftest import ADMIN_PW, open_schedule_on_the_emulator, shot, sign_in, wait_for
 
 from rt_engine.channels import CHANNEL_NAMES, csv_header
 
@@ -235,13 +235,7 @@ def test_admin_page_lists_users_rigs_and_audit(page, lab):
 
 
 def test_schedule_hardware_rig_shows_the_envelope_verdict(page, lab):
-    sign_in(page, lab)
-    page.wait_for_selector("#who")
-    page.goto(lab.base + "/#/schedule")
-    page.wait_for_selector("#schedule-form")
-    page.fill("input[name=duration]", "2")
-    page.select_option("select[name=rig]", "emulator")  # qftlab serve's rig emulator: hardware
-    assert page.input_value("select[name=mode]") == "realtime"
+    open_schedule_on_the_emulator(page, lab)
     assert page.is_disabled("select[name=mode]")
     page.wait_for_selector("#envelope-info, #envelope-verdict .banner", timeout=SLOW)
     if page.locator("#envelope-predict").count():  # no check route: the prediction on the virtual rig

@@ -8,7 +8,7 @@ from __future__ import annotations
 import re
 
 import pytest
-from conftest import shot, sign_in
+from conftest import open_schedule_on_the_emulator, shot
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(480)]
 
@@ -27,13 +27,7 @@ def _runs(lab) -> int:
 
 
 def test_schedule_shows_the_envelope_check_and_a_refused_hardware_run(page, lab):
-    sign_in(page, lab)
-    page.wait_for_selector("#who")
-    page.goto(lab.base + "/#/schedule")
-    page.wait_for_selector("#schedule-form")
-    page.fill("input[name=duration]", "2")
-    page.select_option("select[name=rig]", "emulator")   # qftlab serve's rig emulator: hardware
-    assert page.input_value("select[name=mode]") == "realtime"
+    open_schedule_on_the_emulator(page, lab)
     page.wait_for_selector("#envelope-verdict[data-ok=true] .banner", timeout=SLOW)
     text = page.inner_text("#envelope-verdict")
     assert "Envelope check passes" in text and "emulator" in text, text
