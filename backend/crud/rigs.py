@@ -31,12 +31,13 @@ def validate_limits(limits: dict, loc: tuple = ("body", "limits")) -> dict:
 
 
 def list_rigs(session: Session) -> list[dict]:
-    """Every rig an engine advertises or an admin has set limits for."""
+    """Every rig an engine advertises or an admin has set limits for; ``hard_limits`` as a run on
+    the rig gets them (`hard_limits`: the tightest over the engines advertising it)."""
     out: dict[str, dict] = {}
     for rig in session.scalars(select(Rig).order_by(Rig.name, Rig.id)):
         r = out.setdefault(rig.name, {"name": rig.name, "kind": rig.kind, "hardware": rig.hardware,
-                                      "engine_ids": [], "hard_limits": rig.limits, "lab_limits": {},
-                                      "updated_by": None, "updated_at": None})
+                                      "engine_ids": [], "hard_limits": hard_limits(session, rig.name),
+                                      "lab_limits": {}, "updated_by": None, "updated_at": None})
         r["engine_ids"].append(rig.engine_id)
     for lim in session.scalars(select(RigLimit)):
         r = out.setdefault(lim.rig_name, {"name": lim.rig_name, "kind": None, "hardware": None,

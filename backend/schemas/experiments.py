@@ -8,6 +8,7 @@ from typing import Annotated, Literal
 from pydantic import BaseModel, Field, field_validator, model_validator
 
 from backend.schemas.common import Strict
+from rt_engine.spec import MAX_DURATION_S  # the engine's own limit: one definition
 
 CONTROLLERS = ("uncontrolled", "passive-off", "passive-on", "clipped-qft", "model-qft")
 ControllerName = Literal["uncontrolled", "passive-off", "passive-on", "clipped-qft", "model-qft"]
@@ -15,7 +16,6 @@ FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
 # a complex number: a real, or [re, im]
 ComplexIn = FiniteFloat | Annotated[list[FiniteFloat], Field(min_length=2, max_length=2)]
 MAX_DT = 1e-2   # coarse bound; the RK4 stability limit (~8.9e-4 s, MODEL.md) is checked by rt_engine.params
-MAX_DURATION_S = 600.0   # the engine's limit (rt_engine.engine.MAX_DURATION_S)
 
 
 class UploadRef(Strict):

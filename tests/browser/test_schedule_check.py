@@ -73,3 +73,19 @@ def test_schedule_shows_the_envelope_check_and_a_refused_hardware_run(page, lab)
     page.get_by_role("button", name="Queue experiment").click()
     page.wait_for_selector("#schedule-result .banner.ok", timeout=SLOW)
     assert _runs(lab) == before + 1
+
+
+def test_limit_fields_show_the_ceiling_the_rig_and_the_lab_set(page, lab):
+    with lab.client() as c:
+        r = c.put("/rigs/emulator/limits", json={"limits": {"stroke_m": 0.005}})
+        assert r.status_code == 200, r.text
+        try:
+            open_schedule_on_the_emulator(page, lab)
+            stroke = "input[name='limits.stroke_m']"
+            page.wait_for_function(f"() => document.querySelector(\"{stroke}\").placeholder !== ''",
+                                   timeout=SLOW)
+            # the lab's 5 mm under the RD-1005's 12.7 mm; force: the rig's own 3000 N
+            assert page.get_attribute(stroke, "placeholder") == "0.005"
+            assert page.get_attribute("input[name='limits.force_n']", "placeholder") == "3000"
+        finally:
+            assert c.delete("/rigs/emulator/limits").status_code == 204

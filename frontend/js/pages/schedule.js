@@ -85,13 +85,28 @@ function recordOption(r) {
   return [r.name, `${r.name} — PGA ${fmt(r.pga_g)} g, ${fmt(r.duration)} s (${r.source === "builtin" ? "built-in" : "upload"})`];
 }
 
+// the ceiling a spec's override must stay under: the rig's hard limits tightened by the lab's
+// (the backend's tighter-of; voltage_min is the one lower bound)
+function tighterOf(hard, lab) {
+  const out = { ...(hard || {}) };
+  for (const [k, v] of Object.entries(lab || {})) {
+    out[k] = out[k] == null ? v : k === "voltage_min" ? Math.max(out[k], v) : Math.min(out[k], v);
+  }
+  return out;
+}
+
 export async function render(root, route, session) {
-  const [recs, engines, designs] = await Promise.all([
+  const [recs, engines, designs, rigList] = await Promise.all([
     api.get("/records"), api.get("/engines").catch(() => ({ data: [] })), api.get("/designs").catch(() => ({ data: [] })),
+    api.get("/rigs").catch(() => ({ data: [] })),
   ]);
   const records = api.listOf(recs).data;
-  const rigs = new Map();
-  for (const e of api.listOf(engines).data) for (const r of e.rigs) if (!rigs.has(r.name)) rigs.set(r.name, { ...r, online: e.state === "online" });
+  const rigs = new Map();   // a rig several engines advertise: online if any of them is
+  for (const e of api.listOf(engines).data) for (const r of e.rigs) {
+    const seen = rigs.get(r.name);
+    rigs.set(r.name, { ...(seen || r), online: Boolean(seen?.online) || e.state === "online" });
+  }
+  for (const r of api.listOf(rigList).data) if (rigs.has(r.name)) rigs.get(r.name).limits = tighterOf(r.hard_limits, r.lab_limits);
   if (!rigs.has("virtual")) rigs.set("virtual", { name: "virtual", kind: "virtual", hardware: false, limits: {}, online: false });
   const designList = api.listOf(designs).data;
   const pre = route.query;
@@ -117,7 +132,7 @@ export async function render(root, route, session) {
   const limitFields = LIMIT_FIELDS.map(([k, label]) => [k, field(label, h("input", { type: "number", step: "any", min: "0" }), { name: `limits.${k}` })]);
   const limitsError = h("div", { class: "field", dataset: { field: "limits" } }, h("span", { class: "field-error", id: "limits-error", role: "alert" }));
   const limitsBox = h("div", { class: "limit-overrides" }, h("strong", {}, "Limit overrides (optional)"),
-    h("small", { class: "help" }, " only tighter than the rig's (shown greyed); the lab's own limits apply too"),
+    h("small", { class: "help" }, " only tighter than the rig's and the lab's limits (shown greyed)"),
     h("div", { class: "inline-fields" }, limitFields.map(([, f]) => f.wrap)), limitsError);
   const showRigLimits = () => {
     const r = rigs.get(rig.input.value) || {};

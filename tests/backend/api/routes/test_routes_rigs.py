@@ -13,6 +13,20 @@ def test_rigs_list_what_engines_advertise(client, viewer, engine_id):
     assert names["virtual"]["lab_limits"] == {}
 
 
+def test_a_rig_two_engines_advertise_lists_the_tighter_hard_limits(client, viewer, admin):
+    for name, stroke, force in (("eng-a", 0.010, 2000), ("eng-b", 0.008, 2500)):
+        token = client.post("/api/v1/engines/tokens", headers=admin, json={"name": name}).json()["token"]
+        r = client.post("/api/v1/engine/register", headers={"Authorization": f"Bearer {token}"}, json={
+            "name": name, "rigs": [{"name": "lab-rig", "kind": "network", "hardware": True,
+                                    "limits": {"stroke_m": stroke, "force_n": force}}]})
+        assert r.status_code == 200, r.text
+    rig = {x["name"]: x for x in client.get("/api/v1/rigs", headers=viewer).json()["data"]}["lab-rig"]
+    assert len(rig["engine_ids"]) == 2
+    # either engine may claim a run on it, so the tighter of the two is what a run gets
+    assert rig["hard_limits"]["stroke_m"] == 0.008 and rig["hard_limits"]["force_n"] == 2000
+    assert rig["hard_limits"]["voltage_max"] == 5.0   # a key neither advertises: the Limits default
+
+
 def test_admin_sets_limits_and_claims_get_the_tighter_of_both(client, admin, operator, engine_headers,
                                                               engine_id):
     r = client.put("/api/v1/rigs/virtual/limits", headers=admin,
