@@ -49,7 +49,7 @@ services:
     environment:
       QFTLAB_HOME: /var/qftlab
     command: ["qftlab", "engine", "--backend", "http://backend:8000", "--token-file", "/var/qftlab/engine-token",
-              "--name", "compose-engine", "--rig", "virtual,emulator=network:rig-emulator:9000",
+              "--name", "compose-engine", "--rig", "virtual,emulator=network:rig-emulator:9000+timeout_steps=20",
               "--work-dir", "/var/qftlab/engine"]
     cap_add: [SYS_NICE]
     ulimits:

@@ -119,7 +119,10 @@ def run(args) -> int:
                                          preexec_fn=die_with_parent))
         children.append(subprocess.Popen(py + [
             "engine", "--backend", url, "--token-file", str(token_file), "--name", args.engine_name,
-            "--rig", f"virtual,emulator=network:127.0.0.1:{rig_port}", "--work-dir", str(home / "engine")],
+            # measurement timeout 20 steps = 10 ms, the emulator's own watchdog: with the default 5 ms
+            # a 2-core machine running all of this stalls the emulator long enough to trip runs
+            "--rig", f"virtual,emulator=network:127.0.0.1:{rig_port}+timeout_steps=20",
+            "--work-dir", str(home / "engine")],
             preexec_fn=die_with_parent))
         # PR_SET_PDEATHSIG follows the thread that forked: this one lives as long as the server
         while not server.should_exit:

@@ -249,7 +249,8 @@ def main() -> int:
             emu.stdout.readline()
             _set_rt(emu.pid, side_cpu, side_prio)
             # no timeout trip here: the point is the round-trip statistics of the whole run
-            rig = NetworkRig("emu", "127.0.0.1", emu_port, limits=Limits(timeout_steps=10**9))
+            # the loop polls for the reply (as on a lab PC with a core for the loop)
+            rig = NetworkRig("emu", "127.0.0.1", emu_port, limits=Limits(timeout_steps=10**9), spin_us=300)
             res, tel, wall, n = paced_run(rig, a.seconds, sink_port, rt)
             rig.close()
             late = tel.late_ns[:n]

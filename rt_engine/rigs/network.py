@@ -76,8 +76,9 @@ class NetworkRig(Rig):
     spin_us : float
         After sending a step's command, busy-poll the socket this long for the measurement before
         blocking in ``select``: no wake-up latency for a reply that comes within it (measured here:
-        round trip p50 110-150 us instead of 180 us, and p99 lateness 0.3-0.5 ms instead of 2 ms).
-        0 blocks at once (less CPU on a shared machine).
+        round trip p50 110-150 us instead of 180 us). For a loop with a core of its own (a lab PC);
+        0 (default) blocks at once: on a shared machine with the rig on it too (``qftlab serve``'s
+        emulator) a SCHED_FIFO loop polling for 300 us starved the rig and tripped its runs.
     """
 
     kind = "network"
@@ -85,7 +86,7 @@ class NetworkRig(Rig):
 
     def __init__(self, name: str, host: str, port: int, limits: Limits | None = None,
                  reply_fraction: float = 0.8, arm_timeout_s: float = 1.0, realism: str = "rig",
-                 spin_us: float = 300.0):
+                 spin_us: float = 0.0):
         super().__init__(name, limits)
         if realism not in REALISM_MODES:
             raise RigError(f"rig {name}: realism must be one of {', '.join(REALISM_MODES)}, got {realism!r}")
@@ -106,7 +107,7 @@ class NetworkRig(Rig):
     def from_arg(cls, name: str, arg: str | None) -> NetworkRig:
         """``HOST:PORT[+KEY=VALUE...]``; keys: ``timeout_steps`` (hard limit, default 10),
         ``reply_fraction`` (of Ts, default 0.8), ``arm_timeout_s`` (default 1), ``realism``
-        (``rig``, default, or ``forward``), ``spin_us`` (busy-poll for the reply, default 300)."""
+        (``rig``, default, or ``forward``), ``spin_us`` (busy-poll for the reply, default 0)."""
         addr, *opts = (arg or "").split("+")
         host, port = parse_hostport(addr, f"rig {name}")
         kw: dict = {}

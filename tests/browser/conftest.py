@@ -8,16 +8,14 @@ import re
 import socket
 import subprocess
 import sys
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import httpx
 import pytest
+from browser_helpers import ADMIN_PW, wait_for
 
 ROOT = Path(__file__).resolve().parents[2]
-SHOTS = ROOT / "artifacts" / "screenshots"
-ADMIN_PW = "browser-admin-pass-1"
 CHROMIUM = "/usr/bin/chromium"
 CHROME_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
                "--disable-component-update", "--disable-sync", "--no-first-run"]
@@ -27,20 +25,6 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
-
-
-def wait_for(cond, timeout: float, what: str, interval: float = 0.1):
-    end = time.monotonic() + timeout
-    last = None
-    while time.monotonic() < end:
-        try:
-            last = cond()
-            if last:
-                return last
-        except (httpx.HTTPError, OSError) as exc:
-            last = exc
-        time.sleep(interval)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what} (last: {last!r})")
 
 
 @dataclass
@@ -164,40 +148,3 @@ def page(browser, lab):
     ctx.close()
     bad = [e for e in errors if not ((m := _RESOURCE.search(e)) and int(m.group(1)) in pg.allowed_status)]
     assert not bad, f"console errors: {bad}"
-
-
-def sign_in(page, lab, password=ADMIN_PW):
-    page.goto(lab.base + "/")
-    page.get_by_label("User name").fill("admin")
-    page.get_by_label("Password").fill(password)
-    page.get_by_role("button", name="Sign in").click()
-
-
-STRAY_TEXT = """() => { const out = [];
-  const w = document.createTreeWalker(document.body, NodeFilter.SHOW_TEXT);
-  for (let n = w.nextNode(); n; n = w.nextNode()) { const t = n.textContent.trim();
-    if (t === "null" || t === "undefined" || t === "NaN") out.push(t + " in <" + n.parentElement.tagName + "#"
-      + n.parentElement.id + ">"); }
-  return out; }"""
-
-
-def open_schedule_on_the_emulator(page, lab, duration: str = "2"):
-    """Signed in, on the schedule page, the hardware rig (``qftlab serve``'s rig emulator) chosen:
-    the mode is forced to real time."""
-    sign_in(page, lab)
-    page.wait_for_selector("#who")
-    page.goto(lab.base + "/#/schedule")
-    page.wait_for_selector("#schedule-form")
-    page.fill("input[name=duration]", duration)
-    page.select_option("select[name=rig]", "emulator")
-    assert page.input_value("select[name=mode]") == "realtime"
-
-
-def shot(page, name: str):
-    """Screenshot to artifacts/screenshots/NAME.png, after checking no stray null/undefined is printed."""
-    stray = page.evaluate(STRAY_TEXT)
-    assert not stray, f"{name}: stray text nodes {stray}"
-    SHOTS.mkdir(parents=True, exist_ok=True)
-    # a full-page shot of a scrolled page draws the sticky header where it stuck, over the content
-    page.evaluate("window.scrollTo(0, 0)")
-    page.screenshot(path=str(SHOTS / f"{name}.png"), full_page=True)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import pytest
-from conftest import ADMIN_PW, open_schedule_on_the_emulator, shot, sign_in, wait_for
+from browser_helpers import ADMIN_PW, open_schedule_on_the_emulator, shot, sign_in, wait_for
 
 from rt_engine.channels import CHANNEL_NAMES, csv_header
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 import re
 
 import pytest
-from conftest import open_schedule_on_the_emulator, shot
+from browser_helpers import open_schedule_on_the_emulator, shot
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(480)]
 

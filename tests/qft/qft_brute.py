@@ -5,8 +5,9 @@ import numpy as np
 from rt_engine.qft.specs import closed_loop
 
 
-def brute_allowed(specs, omega, P, P0, psi_deg, ell):
-    """Brute force: which |L0| values on a grid satisfy every spec for every template point."""
+def brute_allowed(specs, omega, P, P0, psi_deg, ell, rtol=1e-9):
+    """Brute force: which |L0| values on a grid satisfy every spec for every template point
+    (within a relative ``rtol`` of the weight; negative: by at least that much)."""
     G = ell * np.exp(1j * np.radians(psi_deg)) / P0
     ok = np.ones(ell.size, bool)
     for s in specs:
@@ -14,9 +15,9 @@ def brute_allowed(specs, omega, P, P0, psi_deg, ell):
         v = closed_loop(s.type, P[None, :], G[:, None])
         if s.type == "tracking":
             wl = s.lower(np.array([omega]))[0]
-            ok &= v.max(axis=1) / v.min(axis=1) <= (w / wl) * (1 + 1e-9)
+            ok &= v.max(axis=1) / v.min(axis=1) <= (w / wl) * (1 + rtol)
         else:
-            ok &= np.all(v <= w * (1 + 1e-9), axis=1)
+            ok &= np.all(v <= w * (1 + rtol), axis=1)
     return ok
 
 
@@ -29,13 +30,17 @@ def predicted(a_lo, a_hi, ell):
 
 
 def assert_bounds_match(specs, omega, P, P0, psi_deg, a_lo, a_hi, ell):
-    """Every grid magnitude agrees, except within a relative 1e-6 of an interval edge."""
+    """Every grid magnitude agrees, except within a relative 1e-6 of an interval edge, or where
+    the worst spec value is within a relative 1e-9 of its weight: near |L/(1+L)| -> 1 (a weight
+    just under 1, |L0| ~ 1e5) a 1e-9 change of the value moves the edge by more than 1e-6 of |L0|,
+    so there the brute force's own tolerance decides, not the bound."""
     ok = brute_allowed(specs, omega, P, P0, psi_deg, ell)
     pred = predicted(a_lo, a_hi, ell)
     bad = ok != pred
     if bad.any():
+        on_edge = ok != brute_allowed(specs, omega, P, P0, psi_deg, ell, rtol=-1e-9)
         edges = np.concatenate([a_lo[np.isfinite(a_lo)], a_hi[np.isfinite(a_hi)]])
-        near = np.array([np.any(np.abs(ell[i] / edges - 1) < 1e-6) if edges.size else False
+        near = np.array([on_edge[i] or (np.any(np.abs(ell[i] / edges - 1) < 1e-6) if edges.size else False)
                          for i in np.flatnonzero(bad)])
         assert near.all(), (psi_deg, ell[np.flatnonzero(bad)[~near]][:5], a_lo, a_hi)
 
