@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test lint venv bench clean
+.PHONY: run test lint venv bench clean system-deps
 
 $(STAMP): requirements.lock pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -22,8 +22,12 @@ run: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check .
 
-## Lint, then the whole test suite.
-test: $(STAMP)
+## What the suite needs from the system (Chromium, Postgres client; starts a stopped local Postgres).
+system-deps:
+	bash scripts/system-deps.sh
+
+## Lint, then the whole test suite (installs what a fresh machine lacks first).
+test: $(STAMP) system-deps
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q
 

@@ -7,9 +7,10 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from rt_engine.channels import CHANNEL_INDEX, CHANNEL_NAMES, N_CHANNELS, csv_header
+from rt_engine.core.channels import CHANNEL_INDEX, CHANNEL_NAMES, N_CHANNELS, csv_header
 
-__all__ = ["format_block", "signal_csv", "parse_channels", "INDEX_COLUMNS", "indices_csv_rows"]
+__all__ = ["format_block", "signal_csv_header", "signal_csv_block", "parse_channels",
+           "INDEX_COLUMNS", "indices_csv_rows", "BLOCK_ROWS"]
 
 BLOCK_ROWS = 8192
 
@@ -98,26 +99,23 @@ def format_block(a: np.ndarray) -> bytes:
     return flat[flat != _PAD].tobytes()
 
 
-def signal_csv(chunks, channels: list[str], decimate: int = 1) -> Iterator[bytes]:
-    """Header, then every stored row (every ``decimate``-th by row index) of the chunks in order."""
+def signal_csv_header(channels: list[str]) -> bytes:
+    return (csv_header(channels) + "\n").encode()
+
+
+def _rows(ch, cols, all_cols: bool, decimate: int) -> np.ndarray:
+    a = np.frombuffer(ch.data, dtype="<f8").reshape(-1, N_CHANNELS)
+    if decimate > 1:
+        a = a[(-ch.start) % decimate::decimate]
+    return a if all_cols else a[:, cols]
+
+
+def signal_csv_block(chunks, channels: list[str], decimate: int = 1) -> bytes:
+    """The CSV lines of these chunks' rows (every ``decimate``-th by row index), one block."""
     cols = [CHANNEL_INDEX[c] for c in channels]
     all_cols = cols == list(range(N_CHANNELS))
-    yield (csv_header(channels) + "\n").encode()
-    pending: list[np.ndarray] = []
-    pending_rows = 0
-    for ch in chunks:
-        a = np.frombuffer(ch.data, dtype="<f8").reshape(-1, N_CHANNELS)
-        if decimate > 1:
-            a = a[(-ch.start) % decimate::decimate]
-        if not all_cols:
-            a = a[:, cols]
-        pending.append(a)
-        pending_rows += len(a)
-        if pending_rows >= BLOCK_ROWS:
-            yield format_block(np.concatenate(pending))
-            pending, pending_rows = [], 0
-    if pending:
-        yield format_block(np.concatenate(pending))
+    rows = [_rows(ch, cols, all_cols, decimate) for ch in chunks]
+    return format_block(np.concatenate(rows)) if rows else b""
 
 
 INDEX_COLUMNS = [("J1", "-"), ("J2", "-"), ("J3", "cm"), ("J4", "m/s^2"), ("J5", "-"), ("J6", "N"),

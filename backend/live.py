@@ -1,13 +1,18 @@
 """In-process pub/sub: fan a run's samples and status out to its WebSocket viewers.
 
-Each message is serialised once and the same text goes to every viewer. Publishing is safe from
-any thread (route handlers run in a thread pool): delivery hops onto each viewer's event loop.
-A viewer whose queue is full (a stalled browser) loses messages rather than slowing the engine.
+Viewers' queues carry `LiveMessage`s: a kind (``samples``, ``status``, ``end``, ``error``), its
+payload, and the wire text (contracts.md §4) serialised once when the message is made, so the
+same text goes to every viewer and the forwarder never parses it back. Publishing is safe from
+any thread (route handlers run in a thread pool): delivery hops onto each viewer's event loop,
+once per loop for all its viewers. A viewer whose queue is full (a slow or stalled browser) loses
+sample frames rather than slowing the engine or holding memory without bound; a status or end
+message still gets in (the oldest queued message makes room).
 """
 
 from __future__ import annotations
 
 import asyncio
+import enum
 import json
 import threading
 from collections import deque
@@ -15,11 +20,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from rt_engine.channels import CHANNEL_NAMES
+from rt_engine.core.channels import CHANNEL_NAMES
 
-__all__ = ["LiveHub", "decimation_for"]
+__all__ = ["LiveHub", "LiveKind", "LiveMessage", "decimation_for", "run_status"]
 
-QUEUE_SIZE = 2000
+QUEUE_SIZE = 256   # ~5 s of frames at the engine's 50 chunks/s: a viewer further behind drops frames
 
 
 def decimation_for(dt: float, rate_hz: float) -> int:
@@ -27,6 +32,56 @@ def decimation_for(dt: float, rate_hz: float) -> int:
     if not dt or dt <= 0:
         return 1
     return max(1, int(round(1.0 / (dt * rate_hz))))
+
+
+class LiveKind(enum.StrEnum):
+    samples = "samples"   # decimated rows: start, decimation, channels, data
+    status = "status"     # the run's state, progress, step, n_steps, reason, run_id
+    end = "end"           # the run is final (state); the server closes after it
+    error = "error"       # the connection is refused (code, detail)
+
+
+@dataclass(frozen=True)
+class LiveMessage:
+    """One message to viewers: ``{"type": kind, **payload}`` on the wire (``text``)."""
+
+    kind: LiveKind
+    payload: dict
+    text: str = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        object.__setattr__(self, "text", json.dumps({"type": self.kind.value, **self.payload}))
+
+    @classmethod
+    def samples(cls, start: int, decimation: int, data: list, channels=CHANNEL_NAMES) -> LiveMessage:
+        return cls(LiveKind.samples, {"start": start, "decimation": decimation, "channels": list(channels),
+                                      "data": data})
+
+    @classmethod
+    def status(cls, status: dict) -> LiveMessage:
+        return cls(LiveKind.status, dict(status))
+
+    @classmethod
+    def end(cls, state: str | None) -> LiveMessage:
+        return cls(LiveKind.end, {"state": state})
+
+    @classmethod
+    def error(cls, code: int, detail: str) -> LiveMessage:
+        return cls(LiveKind.error, {"code": code, "detail": detail})
+
+    @property
+    def last_row(self) -> int | None:
+        """The row index of a samples message's last row (None for other kinds or no rows)."""
+        if self.kind is not LiveKind.samples or not self.payload["data"]:
+            return None
+        p = self.payload
+        return p["start"] + (len(p["data"]) - 1) * p["decimation"]
+
+
+def run_status(run) -> dict:
+    """A run's ``status`` payload (the fields viewers follow)."""
+    return {"state": run.state, "progress": run.progress, "step": run.step, "n_steps": run.n_steps,
+            "reason": run.reason, "run_id": run.id}
 
 
 @dataclass
@@ -45,6 +100,7 @@ class LiveHub:
         self._feeds: dict[int, _RunFeed] = {}
         self._lock = threading.Lock()
         self.dropped = 0
+        self.on_end = None    # called (run_id, status) when a run is final: the webhook notifier
 
     def _feed(self, run_id: int, dt: float | None) -> _RunFeed:
         feed = self._feeds.get(run_id)
@@ -77,25 +133,36 @@ class LiveHub:
         return len(feed.subscribers) if feed else 0
 
     # ---- publishers (any thread)
-    def _fan_out(self, subscribers, text: str) -> None:
+    def _fan_out(self, subscribers, msg: LiveMessage) -> None:
         try:
             here = asyncio.get_running_loop()
         except RuntimeError:
             here = None
+        by_loop: dict = {}
         for loop, q in subscribers:
+            by_loop.setdefault(loop, []).append(q)
+        for loop, queues in by_loop.items():
             if loop is here:
-                self._put(q, text)
+                self._put_all(queues, msg)
             else:
                 try:
-                    loop.call_soon_threadsafe(self._put, q, text)
+                    loop.call_soon_threadsafe(self._put_all, queues, msg)
                 except RuntimeError:   # that loop is closed
                     pass
 
-    def _put(self, q: asyncio.Queue, text: str) -> None:
+    def _put_all(self, queues, msg: LiveMessage) -> None:
+        for q in queues:
+            self._put(q, msg)
+
+    def _put(self, q: asyncio.Queue, msg: LiveMessage) -> None:
         try:
-            q.put_nowait(text)
+            q.put_nowait(msg)
         except asyncio.QueueFull:
             self.dropped += 1
+            if msg.kind is LiveKind.samples:
+                return                      # a frame lost: the viewer is behind
+            q.get_nowait()                  # status/end must arrive: drop the oldest instead
+            q.put_nowait(msg)
 
     def publish_samples(self, run_id: int, start: int, rows: np.ndarray, dt: float | None) -> None:
         """New full-rate rows from ``start``: keep the decimated ones for the window and viewers."""
@@ -123,25 +190,22 @@ class LiveHub:
                 feed.window.popleft()
             subs = list(feed.subscribers)
         if subs:
-            self._fan_out(subs, samples_message(idx0, d, data))
+            self._fan_out(subs, LiveMessage.samples(idx0, d, data))
 
     def publish_status(self, run_id: int, status: dict) -> None:
         with self._lock:
             feed = self._feeds.get(run_id)
             subs = list(feed.subscribers) if feed else []
         if subs:
-            self._fan_out(subs, json.dumps({"type": "status", **status}))
+            self._fan_out(subs, LiveMessage.status(status))
 
     def publish_end(self, run_id: int, status: dict) -> None:
         """The run is final: status, then end; the feed is dropped (late joiners read the DB)."""
+        if self.on_end is not None:
+            self.on_end(run_id, status)
         with self._lock:
             feed = self._feeds.pop(run_id, None)
             subs = list(feed.subscribers) if feed else []
         if subs:
-            self._fan_out(subs, json.dumps({"type": "status", **status}))
-            self._fan_out(subs, json.dumps({"type": "end", "state": status.get("state")}))
-
-
-def samples_message(start: int, decimation: int, data: list, channels=CHANNEL_NAMES) -> str:
-    return json.dumps({"type": "samples", "start": start, "decimation": decimation,
-                       "channels": list(channels), "data": data})
+            self._fan_out(subs, LiveMessage.status(status))
+            self._fan_out(subs, LiveMessage.end(status.get("state")))

@@ -12,23 +12,39 @@ import contextlib
 import sys
 from pathlib import Path
 
+import anyio
+import anyio.to_thread
 from fastapi import FastAPI, Request
+from fastapi.exception_handlers import http_exception_handler
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
+from fastapi_offline import FastAPIOffline
 from sqlalchemy.exc import DataError
-from starlette.concurrency import run_in_threadpool
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from backend.api.main import api_router
+from backend.core.background import BulkPool
 from backend.core.config import Settings
-from backend.core.db import make_engine, make_sessionmaker, run_migrations
+from backend.core.db import make_engine, make_sessionmaker, run_migrations, sibling_engine
+from backend.core.security import LoginThrottle, dummy_hash
 from backend.crud.errors import CrudError, Invalid
 from backend.crud.records import seed_builtin_records
 from backend.crud.users import ensure_first_admin
+from backend.engine_commands import CommandHub
 from backend.live import LiveHub
+from backend.notices import Notifier
 from backend.watchdog import Watchdog
 
-__all__ = ["create_app", "prepare_database", "plotly_js_path"]
+__all__ = ["create_app", "prepare_database", "plotly_js_path", "RUN_THREADS", "BULK_THREADS"]
+
+# The run path (engine API, heartbeat watchdog, /health) has threads and a connection pool of its
+# own: user requests queue for the shared thread pool and the api pool, never for these.
+RUN_THREADS = 8
+# Bulk work (signal exports, record uploads) runs in this many threads per process
+# (backend.core.background): more downloads wait their turn block by block instead of slowing
+# everything else.
+BULK_THREADS = 2
 
 
 def plotly_js_path() -> Path:
@@ -48,6 +64,7 @@ def _readable(errors: list[dict]) -> str:
 
 def prepare_database(settings: Settings, engine=None, announce=None):
     """Migrate, seed the built-in records and the first admin; returns the engine."""
+    settings.ensure_home()
     engine = engine or make_engine(settings.database_url)
     if settings.APPLY_MIGRATIONS:
         run_migrations(engine)
@@ -77,7 +94,13 @@ def create_app(settings: Settings | None = None, engine=None, announce=None) -> 
     engine = prepare_database(settings, engine, announce)
     hub = LiveHub(settings.LIVE_RATE_HZ, settings.LIVE_WINDOW_S)
     sm = make_sessionmaker(engine)
-    watchdog = Watchdog(sm, hub, settings.ENGINE_HEARTBEAT_TIMEOUT, settings.ENGINE_START_TIMEOUT)
+    run_engine = sibling_engine(engine, "run")
+    run_sm = make_sessionmaker(run_engine)
+    run_limiter = anyio.CapacityLimiter(RUN_THREADS)
+    watchdog = Watchdog(run_sm, hub, settings.ENGINE_HEARTBEAT_TIMEOUT, settings.ENGINE_START_TIMEOUT,
+                        interval=settings.WATCHDOG_INTERVAL)
+    notifier = Notifier(sm)
+    hub.on_end = notifier.run_ended
 
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI):
@@ -85,28 +108,46 @@ def create_app(settings: Settings | None = None, engine=None, announce=None) -> 
             while True:
                 await asyncio.sleep(settings.WATCHDOG_INTERVAL)
                 try:
-                    await run_in_threadpool(watchdog.check)
+                    await anyio.to_thread.run_sync(watchdog.check, limiter=run_limiter)
                 except Exception as exc:  # noqa: BLE001 - a DB hiccup must not stop the watchdog
                     _stderr(f"watchdog: {type(exc).__name__}: {exc}")
 
         task = asyncio.create_task(loop())
+        notifier.start()
         try:
             yield
         finally:
             task.cancel()
+            app.state.bulk.shutdown()
+            if run_engine is not engine:
+                run_engine.dispose()
+            notifier.stop()
 
-    from qftlab import __version__
+    from rt_engine import __version__
 
-    app = FastAPI(title="qftlab", version=__version__, lifespan=lifespan,
+    # Swagger UI and ReDoc from the fastapi-offline package's own copies: /docs works offline
+    app = FastAPIOffline(title="qftlab", version=__version__, lifespan=lifespan,
                   description="Remote real-time hybrid testing lab (QFT-controlled MR damper). "
                               "REST under /api/v1; see docs/backend.md.")
     app.state.settings, app.state.engine, app.state.sessionmaker = settings, engine, sm
-    app.state.hub, app.state.watchdog = hub, watchdog
+    app.state.run_sessionmaker, app.state.run_limiter = run_sm, run_limiter
+    app.state.bulk = BulkPool(BULK_THREADS)
+    app.state.hub, app.state.watchdog, app.state.notifier = hub, watchdog, notifier
+    app.state.login_throttle = LoginThrottle(settings.LOGIN_FAILURE_WINDOW_S)
+    dummy_hash(settings.SCRYPT_N)   # made now: an unknown user's first failed login costs no extra
+    app.state.commands = CommandHub()   # the engines' command channels (e-stop in one hop)
 
     @app.exception_handler(RequestValidationError)
     async def _validation(request: Request, exc: RequestValidationError):
         errors = [_err(e) for e in exc.errors()]
         return JSONResponse({"detail": _readable(errors), "errors": errors}, status_code=422)
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http(request: Request, exc: StarletteHTTPException):
+        if exc.status_code == 400:   # a body FastAPI could not even decode (e.g. not UTF-8): bad input
+            errors = [{"loc": ["body"], "msg": f"could not be parsed: {exc.detail}", "type": "value_error"}]
+            return JSONResponse({"detail": _readable(errors), "errors": errors}, status_code=422)
+        return await http_exception_handler(request, exc)
 
     @app.exception_handler(CrudError)
     async def _crud(request: Request, exc: CrudError):
@@ -119,7 +160,8 @@ def create_app(settings: Settings | None = None, engine=None, announce=None) -> 
     @app.exception_handler(OverflowError)
     async def _out_of_range(request: Request, exc: Exception):
         # a safety net: every field is bounded by its schema, the database must not see worse
-        return JSONResponse({"detail": "a value is out of the database's range"}, status_code=422)
+        errors = [{"loc": ["body"], "msg": "a value is out of the database's range", "type": "value_error"}]
+        return JSONResponse({"detail": _readable(errors), "errors": errors}, status_code=422)
 
     app.include_router(api_router, prefix="/api/v1")
 

@@ -7,9 +7,15 @@
 2. CSV export of a 40 s run (80 001 rows stored as 2 000 chunks of 40): MB/s, and the same rows
    formatted with Python's repr as a baseline measured in the same run.
 3. GET /api/v1/runs latency with 10 000 runs in the database: p50/p95.
+4. ``--load``: a lab day (benchmarks/load_backend.py): during a paced run of a real engine, 100
+   viewers + 10 concurrent full-CSV downloads + 20 list/detail pollers for ``--seconds`` (default
+   60 there), on SQLite and Postgres (``--db``).
 
     .venv/bin/python benchmarks/bench_backend.py [--viewers 100] [--seconds 10] [--skip-engine]
-Targets: WS p95 <= 50 ms with no added missed deadlines; CSV >= 50 MB/s; list p95 <= 20 ms.
+    .venv/bin/python benchmarks/bench_backend.py --load [--seconds 60] [--db sqlite,postgres]
+Targets: WS p95 <= 50 ms with no added missed deadlines; CSV >= 50 MB/s; list p95 <= 20 ms;
+load: the run completes with indices, every viewer gets data, /health p99 <= 200 ms, 0 pool
+timeouts, 0 5xx.
 """
 
 from __future__ import annotations
@@ -32,7 +38,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from rt_engine.channels import CHANNEL_NAMES, N_CHANNELS  # noqa: E402
+from rt_engine.core.channels import CHANNEL_NAMES, N_CHANNELS  # noqa: E402
 
 PW = "bench-admin-password"
 
@@ -95,13 +101,21 @@ async def viewers(url: str, token: str, run_id: int, n: int, recv_log: list, rea
     done.set()
 
 
+def sender_headers(be: Backend) -> dict:
+    """The fake sender's own engine token (a token is bound to one engine)."""
+    if not hasattr(be, "sh"):
+        tok = be.http.post("/engines/tokens", headers=be.h, json={"engine_name": "bench-sender"})
+        be.sh = {"Authorization": f"Bearer {tok.json()['token']}"}
+    return be.sh
+
+
 def fake_engine_run(be: Backend, seconds: float, chunk=40, dt=5e-4):
     """Claim a queued run and stream it in real time (a chunk every 20 ms, absolute deadlines)."""
-    eng_id = be.http.post("/engine/register", headers=be.eh, json={
+    eng_id = be.http.post("/engine/register", headers=sender_headers(be), json={
         "name": "bench-sender", "rigs": [{"name": "bench-rig", "kind": "virtual"}]}).json()["engine_id"]
-    rid = be.http.post("/engine/claim", headers=be.eh, json={"engine_id": eng_id}).json()["run_id"]
+    rid = be.http.post("/engine/claim", headers=be.sh, json={"engine_id": eng_id}).json()["run_id"]
     n_rows = int(seconds / dt) + 1
-    be.http.post(f"/engine/runs/{rid}/start", headers=be.eh,
+    be.http.post(f"/engine/runs/{rid}/start", headers=be.sh,
                  json={"snapshot": {}, "n_steps": n_rows - 1, "channels": list(CHANNEL_NAMES)})
     return eng_id, rid, n_rows
 
@@ -119,16 +133,16 @@ def stream(be: Backend, rid: int, n_rows: int, sent: dict, post_ms: list, chunk=
         sent[start] = time.monotonic()
         body = data[start:start + chunk].astype("<f8").tobytes()
         r = http.post(f"/engine/runs/{rid}/samples", params={"start": start}, content=body,
-                      headers={**be.eh, "Content-Type": "application/octet-stream"})
+                      headers={**be.sh, "Content-Type": "application/octet-stream"})
         post_ms.append((time.monotonic() - sent[start]) * 1e3)
         r.raise_for_status()
-    http.post(f"/engine/runs/{rid}/finish", headers=be.eh, json={"state": "completed", "n_samples": n_rows})
+    http.post(f"/engine/runs/{rid}/finish", headers=be.sh, json={"state": "completed", "n_samples": n_rows})
     http.close()
 
 
 def bench_viewers(be: Backend, n_viewers: int, seconds: float):
     # use a private rig so no real engine takes it
-    be.http.post("/engine/register", headers=be.eh, json={"name": "bench-sender",
+    be.http.post("/engine/register", headers=sender_headers(be), json={"name": "bench-sender",
                                                           "rigs": [{"name": "bench-rig", "kind": "virtual"}]})
     rid = be.http.post("/experiments", headers=be.h, json={"rig": "bench-rig", "duration": seconds,
                                                           "priority": 1000}).json()["run_ids"][0]
@@ -272,10 +286,16 @@ def bench_list(be: Backend, n_runs=10_000):
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--viewers", type=int, default=100)
-    ap.add_argument("--seconds", type=float, default=10.0)
+    ap.add_argument("--seconds", type=float, default=None, help="run duration (default 10; 60 with --load)")
     ap.add_argument("--skip-engine", action="store_true", help="skip the real-engine deadline comparison")
+    ap.add_argument("--load", action="store_true", help="only the lab-day load (load_backend.py); "
+                    "--seconds is its run's duration (default there 60)")
+    ap.add_argument("--db", default="sqlite,postgres", help="with --load: sqlite, postgres or both")
     args = ap.parse_args()
     print(f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
+    if args.load:
+        return main_load(args)
+    args.seconds = args.seconds or 10.0
     with tempfile.TemporaryDirectory(prefix="qftlab-bench-") as d:
         home = Path(d)
         be = Backend(home)
@@ -298,6 +318,18 @@ def main() -> int:
                 engine_proc.wait(timeout=20)
             be.stop()
     print(f"load average after: {os.getloadavg()[0]:.2f}")
+    return 0
+
+
+def main_load(args) -> int:
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from load_backend import report, run_load
+
+    seconds = args.seconds or 60.0
+    for db in [d.strip() for d in args.db.split(",") if d.strip()]:
+        with tempfile.TemporaryDirectory(prefix=f"qftlab-load-{db}-") as d:
+            report(run_load(Path(d), db, seconds, n_viewers=args.viewers), args.viewers)
+        print(f"load average now: {os.getloadavg()[0]:.2f}")
     return 0
 
 

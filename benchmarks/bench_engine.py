@@ -1,21 +1,21 @@
-"""Engine timing benchmark: paced 2 kHz runs with samples streamed to a local HTTP sink.
+"""Engine timing benchmark: paced 2 kHz runs, the engine's loop against a bare loop in the same minute.
 
-1. virtual rig, realtime, N s: missed deadlines, lateness and compute percentiles -- with the
-   loop in its own process (the engine's default) and, for comparison in the same run, as a thread
-   beside the writer and sender (``--no-thread``: skip that one);
-2. rig emulator over loopback UDP, realtime, N s: the same plus round-trip percentiles, with the
-   emulator blocking for each command (``--spin-us 0``) and polling around its due time (150).
+1. Pacing: the engine's realtime loop (virtual rig, loop process, samples streamed to a local HTTP
+   sink in its own process) and a bare Python loop doing nothing but wait for each deadline (in a
+   forked process with the same real-time settings), measured interleaved in segments of 10 s, for
+   each pacing mode: ``spin`` (busy-wait each whole step: the default when the loop is pinned,
+   ``--rt``) and ``sleep-spin`` (sleep, then spin the last 200 us: the default on a shared CPU).
+   Reported for both: late steps (> 0.5 ms), p99.9 and max lateness, and the engine loop's page
+   faults and context switches. Targets: no more late steps than the bare loop, p99.9 within 2x.
+2. Rig emulator over loopback UDP, realtime: the same plus round-trip percentiles, with the
+   emulator blocking for each command (``--spin-us 0``) and polling around its due time (150);
+   baseline: a bare UDP echo process.
 
-Baselines measured in the same run: a bare paced loop doing nothing (the machine's own
-scheduling jitter; interleaved with the virtual-rig runs in segments of 10 s) and a bare UDP
-echo process (the machine's own loopback round trip); the
-engine's figures are also printed as ratios to them. Targets: 0 missed deadlines, p99 lateness
-<= 50 us, p99 UDP round trip <= 100 us.
+    .venv/bin/python benchmarks/bench_engine.py [--seconds 60] [--rt | --no-rt] [--pacing spin|sleep-spin]
+        [--no-emulator]
 
-    .venv/bin/python benchmarks/bench_engine.py [--seconds 60] [--rt]
-
-``--rt``: the loop pinned to the last CPU under SCHED_FIFO 80, emulator and echo pinned to CPU 0 under
-SCHED_FIFO 70 (if permitted).
+Priorities as ``qftlab engine``'s: SCHED_FIFO 80 for the loop where permitted; ``--rt`` also pins it
+to the last CPU (and the emulator / echo to CPU 0 under SCHED_FIFO 70); ``--no-rt``: neither.
 """
 
 from __future__ import annotations
@@ -107,32 +107,54 @@ def pct(a_ns: np.ndarray) -> str:
     return f"p50 {p50:.1f}  p90 {p90:.1f}  p99 {p99:.1f}  p99.9 {p999:.1f}  max {a.max():.1f} us"
 
 
-def baseline_pacing(seconds: float, rt) -> np.ndarray:
-    """Lateness of a bare paced loop (same sleep-then-spin pacing, no work) in a thread."""
-    import threading
-
-    from rt_engine.engine import apply_rt
+def bare_loop(seconds: float, rt) -> tuple[np.ndarray, dict]:
+    """Lateness of a bare paced loop (no work; the engine's pacing ``rt.pacing``, resolved as the
+    engine does) in a forked process with the same real-time settings as the engine's loop."""
+    from rt_engine.engine.executor import apply_rt, resolve_pacing
+    from rt_engine.engine.loop_process import run_forked
 
     n = int(seconds * 2000)
     late = np.zeros(n, dtype=np.int64)
+    info: dict = {}
 
     def loop():
-        apply_rt(rt)
-        mono, ts, spin = time.monotonic_ns, 500_000, int(rt.spin_us * 1000)
-        t0 = mono() + 2_000_000
-        for k in range(n):
-            deadline = t0 + k * ts
-            wait = deadline - mono()
-            if wait > spin:
-                time.sleep((wait - spin) * 1e-9)
-            while mono() < deadline:
-                pass
-            late[k] = mono() - deadline
+        import gc
 
-    th = threading.Thread(target=loop)
-    th.start()
-    th.join()
-    return late
+        info["rt"] = apply_rt(rt)
+        info["pacing"] = pacing = resolve_pacing(rt, info["rt"])
+        late.fill(0)
+        gc.collect()
+        gc.disable()
+        # the engine loop's waiting (RunExecutor._loop) without its work, on purpose
+        mono, ts, spin, sleep = time.monotonic_ns, 500_000, int(rt.spin_us * 1000), time.sleep
+        busy = pacing == "spin"
+        deadline = mono() + 2_000_000 - ts
+        for k in range(n):
+            deadline += ts
+            if not busy:
+                wait = deadline - mono()
+                if wait > spin:
+                    sleep((wait - spin) * 1e-9)
+            now = mono()
+            while now < deadline:
+                now = mono()
+            late[k] = now - deadline
+
+    out, status = run_forked(loop, lambda: (late, info))
+    if out is None:
+        raise RuntimeError(f"bare loop process: {status}")
+    return out
+
+
+def _tail(late: np.ndarray) -> dict:
+    a = np.asarray(late, float) / 1e3
+    return {"late": int((a > 500).sum()), "n": a.size, "p99": float(np.percentile(a, 99)),
+            "p999": float(np.percentile(a, 99.9)), "max": float(a.max())}
+
+
+def _tail_text(t: dict) -> str:
+    return (f"late steps (> 0.5 ms) {t['late']} of {t['n']}; lateness p99 {t['p99']:.1f}, "
+            f"p99.9 {t['p999']:.1f}, max {t['max']:.0f} us")
 
 
 def baseline_rtt(port: int, n: int) -> np.ndarray:
@@ -151,8 +173,8 @@ def baseline_rtt(port: int, n: int) -> np.ndarray:
 
 
 def paced_run(rig, seconds: float, sink_port: int, rt):
-    from rt_engine.engine import RunExecutor, prepare_run
-    from rt_engine.engine_client import BackendClient, RunUploader
+    from rt_engine.engine.backend_client import BackendClient, RunUploader
+    from rt_engine.engine.executor import RunExecutor, prepare_run
 
     spec = {"record": "elcentro", "duration": seconds, "mode": "realtime", "rig": rig.name}
     prep = prepare_run(spec, rig)
@@ -171,8 +193,11 @@ def paced_run(rig, seconds: float, sink_port: int, rt):
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=60.0)
-    ap.add_argument("--rt", action="store_true")
-    ap.add_argument("--no-thread", action="store_true", help="skip the loop-as-a-thread comparison")
+    g = ap.add_mutually_exclusive_group()
+    g.add_argument("--rt", action="store_true", help="pin the loop to the last CPU (pacing spin by default)")
+    g.add_argument("--no-rt", action="store_true", help="no SCHED_FIFO, no pinning")
+    ap.add_argument("--pacing", choices=("spin", "sleep-spin"), help="only this pacing (default: both)")
+    ap.add_argument("--no-emulator", action="store_true", help="skip the rig emulator runs")
     ap.add_argument("--sink", type=int, help=argparse.SUPPRESS)
     ap.add_argument("--echo", type=int, help=argparse.SUPPRESS)
     a = ap.parse_args()
@@ -184,56 +209,64 @@ def main() -> int:
         return 0
     if not a.seconds > 0:
         ap.error("--seconds: must be > 0")
-    from rt_engine.engine import RtOptions
+    from rt_engine.core.safety import Limits
+    from rt_engine.engine.executor import RtOptions
     from rt_engine.rigs.network import NetworkRig
     from rt_engine.rigs.virtual import VirtualRig
-    from rt_engine.safety import Limits
 
     ncpu = os.cpu_count() or 1
-    rt = RtOptions(cpu=ncpu - 1, fifo_priority=80) if a.rt else RtOptions()
+    if a.no_rt:
+        rt = RtOptions()
+    elif a.rt:
+        rt = RtOptions(cpu=ncpu - 1, fifo_priority=80)
+    else:
+        rt = RtOptions(fifo_priority=80)
     side_cpu, side_prio = (0, 70) if a.rt else (None, None)
-    print(f"bench_engine: {a.seconds:g} s per run at 2 kHz, {ncpu} CPUs, rt={'on' if a.rt else 'off'}")
+    pacings = [a.pacing] if a.pacing else ["spin", "sleep-spin"]
+    print(f"bench_engine: {a.seconds:g} s per variant at 2 kHz, {ncpu} CPUs, "
+          f"rt={'pinned' if a.rt else 'off' if a.no_rt else 'fifo'}, load {os.getloadavg()[0]:.2f}")
     sink_port = _free_port(socket.SOCK_STREAM)
     procs = [_spawn("sink", sink_port, side_cpu, None)]
     try:
-        # The VM's stalls come and go over minutes, so the bare loop and the two loop placements
-        # are measured interleaved, in segments of at most 10 s, for the same total time each:
-        # all three see the same machine.
+        # The VM's stalls come and go over minutes, so the bare loop and the engine's loop are
+        # measured interleaved, in segments of at most 10 s, for the same total time each: both
+        # see the same machine.
         seg = min(10.0, a.seconds)
         n_seg = max(1, round(a.seconds / seg))
-        isos = ("process",) if a.no_thread else ("process", "thread")
-        acc = {k: {"late": [], "comp": [], "states": set(), "wall": 0.0} for k in isos}
-        bls, applied, upload_errors = [], None, 0
+        acc = {p: {"bare": [], "eng": [], "comp": [], "states": set(), "usage": [], "applied": None}
+               for p in pacings}
+        upload_errors = 0
         for _ in range(n_seg):
-            bls.append(baseline_pacing(seg, rt))
-            for iso in isos:
-                rti = dataclasses.replace(rt, isolation=iso)
-                res, tel, wall, n = paced_run(VirtualRig(), seg, sink_port, rti)
-                acc[iso]["late"].append(tel.late_ns[:n].copy())
-                acc[iso]["comp"].append(tel.compute_ns[:n].copy())
-                acc[iso]["states"].add(res.state.value)
-                acc[iso]["wall"] += wall
-                applied, upload_errors = res.telemetry["rt"], upload_errors + res.telemetry["upload_errors"]
-        bl = np.concatenate(bls)
-        print(f"baseline bare paced loop ({n_seg} x {seg:g} s, interleaved): lateness {pct(bl)}; "
-              f"missed {int((bl > 500_000).sum())} of {bl.size}")
-        p99s = {}
-        for iso in isos:
-            late, comp = np.concatenate(acc[iso]["late"]), np.concatenate(acc[iso]["comp"])
-            missed = int((late > 500_000).sum())
-            p99 = p99s[iso] = np.percentile(late, 99) / 1e3
-            print(f"virtual rig, streamed, loop in a {iso} ({n_seg} x {seg:g} s runs, interleaved): "
-                  f"{'/'.join(sorted(acc[iso]['states']))}, {late.size} steps in {acc[iso]['wall']:.1f} s; "
-                  f"missed deadlines {missed}")
-            print(f"  lateness {pct(late)}")
-            print(f"  compute  {pct(comp)}")
-            print(f"  p99 lateness / baseline p99: {p99 / max(np.percentile(bl, 99) / 1e3, 1e-3):.2f}; "
-                  f"target p99 <= 50 us: {'met' if p99 <= 50 else 'NOT met'}; "
-                  f"0 missed: {'met' if missed == 0 else 'NOT met'}")
-        print(f"  rt applied: {applied}; upload errors {upload_errors}")
-        if "thread" in p99s:
-            ratio = p99s["process"] / max(p99s["thread"], 1e-3)
-            print(f"  p99 lateness, loop process / loop thread: {ratio:.2f}")
+            for p in pacings:
+                rtp = dataclasses.replace(rt, pacing=p)
+                bl, info = bare_loop(seg, rtp)
+                acc[p]["bare"].append(bl)
+                res, tel, wall, n = paced_run(VirtualRig(), seg, sink_port, rtp)
+                acc[p]["eng"].append(tel.late_ns[:n].copy())
+                acc[p]["comp"].append(tel.compute_ns[:n].copy())
+                acc[p]["states"].add(res.state.value)
+                acc[p]["usage"].append(res.telemetry.get("loop_usage") or {})
+                acc[p]["applied"] = (res.telemetry["rt"], res.telemetry["pacing"], info["pacing"])
+                upload_errors += res.telemetry["upload_errors"]
+        for p in pacings:
+            b, e = _tail(np.concatenate(acc[p]["bare"])), _tail(np.concatenate(acc[p]["eng"]))
+            comp = np.concatenate(acc[p]["comp"])
+            applied, ran, bare_ran = acc[p]["applied"]
+            usage = {k: sum(u.get(k, 0) for u in acc[p]["usage"]) for k in
+                     ("minor_faults", "major_faults", "voluntary_switches", "involuntary_switches")}
+            print(f"pacing {p} (engine ran {ran}, bare loop {bare_ran}; rt {applied}), {n_seg} x {seg:g} s "
+                  f"interleaved:")
+            print(f"  bare loop:   {_tail_text(b)}")
+            print(f"  engine loop: {_tail_text(e)}  [{'/'.join(sorted(acc[p]['states']))}, streamed]")
+            print(f"  engine loop compute {pct(comp)}")
+            print(f"  engine loop process during the runs: {usage}")
+            ratio = e["p999"] / max(b["p999"], 1e-3)
+            print(f"  target late steps <= bare ({e['late']} vs {b['late']}): "
+                  f"{'met' if e['late'] <= b['late'] else 'NOT met'}; p99.9 within 2x of bare "
+                  f"({ratio:.2f}x): {'met' if ratio <= 2 else 'NOT met'}")
+        print(f"  upload errors {upload_errors}")
+        if a.no_emulator:
+            return 0
 
         echo_port = _free_port()
         procs.append(_spawn("echo", echo_port, side_cpu, side_prio))

@@ -1,5 +1,5 @@
 """Browser dashboard speed: live redraw rate with four plots during a real-time run (target >= 20 fps)
-and page load time on localhost (target <= 1 s).
+and page load time on localhost (target <= 1 s); the QFT designer's edit latency (issue 13).
 
 Starts the real backend + engine (`qftlab serve`, or uvicorn + `qftlab engine` when serve is absent) in
 a temporary QFTLAB_HOME on a free port, queues a realtime El Centro run and drives Debian's Chromium
@@ -11,7 +11,15 @@ requestAnimationFrame rate of an idle page and of the live page while it streams
 rAF-driven redraw can reach on this machine right now), so the figure can be read as a ratio. The
 load average is printed: the box is shared, and the rAF rate itself drops under load.
 
-    .venv/bin/python benchmarks/bench_frontend.py
+QFT designer (``--designer`` runs only this part): per preset, 20 gain edits typed into the
+gain field, each waited for until its server-checked verdict is drawn: edit → L0 redrawn (the
+local restyle, target <= 16 ms) and edit → re-checked verdict drawn (the next animation frame
+after the answer was drawn, target <= 150 ms p95), both timed inside the page with
+performance.now(). Baselines in the same run: the bare round trip of the same request from the
+page (fetch + JSON parse, nothing drawn), the old per-edit request (the full result, ~255 KiB)
+and the core's ``evaluate_design`` in this process (no HTTP).
+
+    .venv/bin/python benchmarks/bench_frontend.py [--designer [--base http://127.0.0.1:PORT]]
 """
 
 from __future__ import annotations
@@ -25,9 +33,10 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests" / "browser"))
+sys.path[:0] = [str(ROOT / "tests" / "browser"), str(ROOT / "tests")]
 
 import conftest as lab_utils  # noqa: E402  (the browser tests' process launcher, reused)
+from browser_helpers import sign_in  # noqa: E402
 
 PANELS = "ground,disp,acc,damper"
 ALL_PANELS = "ground,disp,acc,damper,hystx,hystv,track"
@@ -68,8 +77,85 @@ def measure(page, lab, run_id, panels, seconds=6.0):
             "frames": page.evaluate("() => window.__qftlab.live.panelFrames()")}
 
 
+DESIGNER_PRESETS = ("paper-model", "vibration-clipped")
+N_EDITS = 20
+ROUND_TRIP = """async ([desc, parts, n]) => { const out = [];
+  const tok = sessionStorage.getItem("qftlab.token");
+  for (let i = 0; i < n; i++) { const t0 = performance.now();
+    const r = await fetch("/api/v1/designs/evaluate", { method: "POST",
+      headers: { "Content-Type": "application/json", Authorization: `Bearer ${tok}` },
+      body: JSON.stringify({ description: desc, parts }) });
+    const txt = await r.text(); JSON.parse(txt); out.push([performance.now() - t0, txt.length]); }
+  return out; }"""
+
+
+# the floor of any Plotly redraw on this machine now: restyle of one 1500-point line in a bare plot
+BARE_RESTYLE = """() => { const d = document.createElement("div");
+  d.style.width = "900px"; d.style.height = "500px"; document.body.append(d);
+  const x = Array.from({ length: 1500 }, (_, i) => i);
+  Plotly.newPlot(d, [{ x, y: x.map(Math.sin), type: "scatter", mode: "lines" }]); const out = [];
+  for (let k = 0; k < 20; k++) { const t0 = performance.now();
+    Plotly.restyle(d, { y: [x.map((v) => Math.sin(v + k))] }, [0]); out.push(performance.now() - t0); }
+  Plotly.purge(d); d.remove(); return out; }"""
+
+
+def pct(xs, q):
+    xs = sorted(xs)
+    return xs[min(len(xs) - 1, int(round(q / 100 * (len(xs) - 1))))]
+
+
+def measure_designer(page, lab, preset):
+    page.goto(lab.base + f"/#/designer?preset={preset}")
+    page.wait_for_function("(n) => window.__qftlab.designer"
+                           " && (window.__qftlab.designer.result || {}).name === n"
+                           " && window.__qftlab.designer.loopTrace()", arg=preset, timeout=180000)
+    g0 = page.evaluate("() => window.__qftlab.designer.controller.gain")
+    page.evaluate("() => window.__qftlab.designer.resetTimings()")
+    for i in range(N_EDITS):
+        seq = page.evaluate("() => window.__qftlab.designer.verdictSeq")
+        page.fill("#gain-input", repr(g0 * (1.0 + 0.01 * (i + 1))))
+        page.wait_for_function("(s) => window.__qftlab.designer.verdictSeq > s", arg=seq, timeout=60000)
+        print(f"  {preset} edit {i + 1}/{N_EDITS}", file=sys.stderr, flush=True)
+    t = page.evaluate("() => window.__qftlab.designer.timings()")
+    bare = page.evaluate(BARE_RESTYLE)
+    tf = page.evaluate("() => { const c = window.__qftlab.designer.result.controller;"
+                       " return {gain: c.gain, zeros: c.zeros, poles: c.poles}; }")
+    desc = {"preset": preset, "controller": tf, "grid": {"n": 1500}}
+    rt_analysis = page.evaluate(ROUND_TRIP, [desc, "analysis", N_EDITS])
+    rt_all = page.evaluate(ROUND_TRIP, [desc, "all", 5])
+    print(f"  {preset} round trips done", file=sys.stderr, flush=True)
+    from rt_engine.core.qft import evaluate_design
+
+    core = []
+    for _ in range(N_EDITS):
+        t0 = time.perf_counter()
+        evaluate_design(desc, parts="analysis")
+        core.append(1000 * (time.perf_counter() - t0))
+    return {"preset": preset, "verdict": t["verdict"], "loop": t["loop"], "bare": bare,
+            "rt_analysis": [x[0] for x in rt_analysis], "kib_analysis": rt_analysis[0][1] / 1024,
+            "rt_all": [x[0] for x in rt_all], "kib_all": rt_all[0][1] / 1024, "core": core}
+
+
+def print_designer(results):
+    for r in results:
+        v, lp = r["verdict"], r["loop"]
+        print(f"designer {r['preset']}: edit -> re-checked verdict drawn p50 {pct(v, 50):.0f} ms, "
+              f"p95 {pct(v, 95):.0f} ms, max {max(v):.0f} ms over {len(v)} edits (target p95 <= 150 ms); "
+              f"edit -> L0 redrawn p50 {pct(lp, 50):.1f} ms, p95 {pct(lp, 95):.1f} ms (target <= 16 ms)")
+        print(f"  baselines: bare round trip parts=analysis ({r['kib_analysis']:.0f} KiB) "
+              f"p50 {pct(r['rt_analysis'], 50):.0f} ms, p95 {pct(r['rt_analysis'], 95):.0f} ms; "
+              f"full result ({r['kib_all']:.0f} KiB, the old per-edit request) "
+              f"p50 {pct(r['rt_all'], 50):.0f} ms; "
+              f"core evaluate_design(parts='analysis') in-process p50 {pct(r['core'], 50):.0f} ms, "
+              f"p95 {pct(r['core'], 95):.0f} ms; bare Plotly restyle of one 1500-point line "
+              f"p50 {pct(r['bare'], 50):.1f} ms")
+
+
 def main() -> int:
     from playwright.sync_api import sync_playwright
+
+    if "--designer" in sys.argv:
+        return designer_only()
 
     with tempfile.TemporaryDirectory() as tmp:
         gen = lab_utils.lab.__wrapped__(_Factory(tmp))
@@ -78,7 +164,7 @@ def main() -> int:
             with sync_playwright() as pw:
                 b = pw.chromium.launch(executable_path=lab_utils.CHROMIUM, args=lab_utils.CHROME_ARGS)
                 page = b.new_page(viewport={"width": 1440, "height": 900})
-                lab_utils.sign_in(page, lab)
+                sign_in(page, lab)
                 page.wait_for_selector("#engines-table")
                 # page load: fresh navigation to the dashboard until its tables are filled
                 loads = []
@@ -99,6 +185,7 @@ def main() -> int:
                 results = []
                 for panels in (PANELS, ALL_PANELS):
                     results.append(measure(page, lab, run_id, panels))
+                designer = [measure_designer(page, lab, p) for p in DESIGNER_PRESETS]
                 b.close()
         finally:
             gen.close()
@@ -116,6 +203,44 @@ def main() -> int:
               f"({st['rafs'] / st['seconds']:.1f}/s while measured), ratio {st['fps'] / r['raf']:.2f}; "
               f"{st['relayouts']} axis relayouts, {st['relayoutMs']:.0f} ms in all; "
               f"per-plot frames {json.dumps(r['frames'])}; rows {r['rows']}")
+    print_designer(designer)
+    return 0
+
+
+class _Running:
+    """A service already running (``--base URL``, admin password in QFTLAB_ADMIN_PASSWORD)."""
+
+    def __init__(self, base):
+        self.base = base
+
+
+def _running_lab(base):
+    yield _Running(base)
+
+
+def designer_only() -> int:
+    from playwright.sync_api import sync_playwright
+
+    with tempfile.TemporaryDirectory() as tmp:
+        if "--base" in sys.argv:                 # the designer needs no engine: an existing service
+            gen = _running_lab(sys.argv[sys.argv.index("--base") + 1])
+        else:
+            gen = lab_utils.lab.__wrapped__(_Factory(tmp))
+        lab = next(gen)
+        try:
+            with sync_playwright() as pw:
+                b = pw.chromium.launch(executable_path=lab_utils.CHROMIUM, args=lab_utils.CHROME_ARGS)
+                page = b.new_page(viewport={"width": 1440, "height": 900})
+                page.set_default_timeout(120000)
+                sign_in(page, lab, os.environ.get("QFTLAB_ADMIN_PASSWORD", lab_utils.ADMIN_PW))
+                page.wait_for_selector("#engines-table")
+                results = [measure_designer(page, lab, p) for p in DESIGNER_PRESETS]
+                b.close()
+        finally:
+            gen.close()
+    print(f"load average before/after: {LOAD0[0]:.2f} / {os.getloadavg()[0]:.2f} (1 min), "
+          f"{os.cpu_count()} CPUs")
+    print_designer(results)
     return 0
 
 

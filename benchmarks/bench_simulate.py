@@ -23,8 +23,9 @@ import time
 import numpy as np
 
 TARGET_S = 0.040        # issue 2: 40 s of record in <= 40 ms (>= 1000x real time)
-SNIPPET = ("import time; t0 = time.monotonic(); import numpy as np; from rt_engine.hybrid import Stepper; "
-           "from rt_engine.params import SimulationParams; t1 = time.monotonic(); "
+SNIPPET = ("import time; t0 = time.monotonic(); import numpy as np; "
+           "from rt_engine.core.hybrid import Stepper; from rt_engine.core.params import SimulationParams; "
+           "t1 = time.monotonic(); "
            "st = Stepper(SimulationParams(), np.zeros(10)); st.run(np.zeros((5, 21))); "
            "st.step(np.zeros(21)); "
            "print(t1 - t0, time.monotonic() - t1)")
@@ -48,8 +49,8 @@ def _ivp_run(params, ag, steps):
     """The coupled derivative of the kernel integrated step by step by solve_ivp (RK45)."""
     from scipy.integrate import solve_ivp
 
-    from rt_engine import hybrid as H
-    from rt_engine.channels import N_CHANNELS
+    from rt_engine.core import hybrid as H
+    from rt_engine.core.channels import N_CHANNELS
 
     st = H.Stepper(params, ag[:steps + 1])
     m = st._m
@@ -91,11 +92,11 @@ def main(argv=None) -> int:
     print(f"fresh process: import {imp * 1e3:.0f} ms, first kernel call (compile or cache load) "
           f"{first * 1e3:.0f} ms")
 
-    from rt_engine.channels import N_CHANNELS
-    from rt_engine.hybrid import Stepper
-    from rt_engine.indices import compute_indices
-    from rt_engine.model.ground_motion import load_record
-    from rt_engine.params import SimulationParams
+    from rt_engine.core.channels import N_CHANNELS
+    from rt_engine.core.hybrid import Stepper
+    from rt_engine.core.indices import compute_indices
+    from rt_engine.core.model.ground_motion import load_record
+    from rt_engine.core.params import SimulationParams
 
     rec = load_record("elcentro", 0.4)
     dt = 5e-4

@@ -1,3 +1,5 @@
 """qftlab: remote real-time hybrid testing of QFT-controlled MR-damper buildings."""
 
-__version__ = "0.1.0"
+from rt_engine import __version__
+
+__all__ = ["__version__"]

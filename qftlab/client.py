@@ -95,6 +95,25 @@ class Client:
     def abort(self, run_id: int, reason: str = "e-stop") -> dict:
         return self._req("POST", f"/runs/{run_id}/abort", json={"reason": reason}).json()
 
+    def approve(self, run_id: int) -> dict:
+        """The second operator's approval of a queued run (the two-person rule)."""
+        return self._req("POST", f"/runs/{run_id}/approve").json()
+
+    def queue_state(self) -> dict:
+        """``{"state": "armed"|"paused"|"held", "since", "by", "reason"}``."""
+        return self._req("GET", "/queue").json()
+
+    def estop(self, reason: str = "e-stop") -> dict:
+        """EMERGENCY STOP: abort every running run and hold the queue (``aborted_runs`` in the answer)."""
+        return self._req("POST", "/queue/estop", json={"reason": reason}).json()
+
+    def pause(self, reason: str = "paused") -> dict:
+        return self._req("POST", "/queue/pause", json={"reason": reason}).json()
+
+    def arm(self, reason: str) -> dict:
+        """Let queued runs start again; ``reason`` (why it is safe) is required."""
+        return self._req("POST", "/queue/arm", json={"reason": reason}).json()
+
     def indices(self, run_id: int) -> dict:
         return self._req("GET", f"/runs/{run_id}/indices").json()["indices"]
 
@@ -116,3 +135,67 @@ class Client:
 
     def indices_csv(self, run_ids: list[int]) -> str:
         return self._req("GET", "/runs/indices.csv", params={"ids": ",".join(map(str, run_ids))}).text
+
+    # --- studies (docs/studies.md) ---------------------------------------------------------
+    def submit_study(self, spec: dict) -> dict:
+        """Queue a study (``POST /studies``); returns it (``id``, ``n_cases``, ``state``, ...)."""
+        return self._req("POST", "/studies", json=spec).json()
+
+    def study(self, study_id: int) -> dict:
+        """A study with its progress, counters, throughput and ETA."""
+        return self._req("GET", f"/studies/{study_id}").json()
+
+    def studies(self, **filters) -> list[dict]:
+        return self._req("GET", "/studies", params=filters).json()["data"]
+
+    def wait_study(self, study_id: int, timeout: float = 3600.0, poll: float = 1.0) -> dict:
+        """Poll until the study is completed, failed or cancelled; returns it."""
+        t0 = time.monotonic()
+        while True:
+            s = self.study(study_id)
+            if s["state"] in ("completed", "failed", "cancelled"):
+                return s
+            if time.monotonic() - t0 > timeout:
+                raise TimeoutError(f"study {study_id} still {s['state']} after {timeout:g} s")
+            time.sleep(poll)
+
+    def cancel_study(self, study_id: int) -> dict:
+        return self._req("POST", f"/studies/{study_id}/cancel").json()
+
+    def study_cases(self, study_id: int, *, where: list[str] | None = None, **params) -> dict:
+        """A page of cases: ``{"data": [...], "count": n}``; ``sort``, ``order``, ``status``,
+        ``group``, ``skip``, ``limit``, and ``where=["J1>1", ...]`` filters."""
+        q = dict(params)
+        if where:
+            q["where"] = list(where)
+        return self._req("GET", f"/studies/{study_id}/cases", params=q).json()
+
+    def study_case(self, study_id: int, index: int) -> dict:
+        """One stored case with its full resolved parameters."""
+        return self._req("GET", f"/studies/{study_id}/cases/{index}").json()
+
+    def study_summary(self, study_id: int, thresholds: list[str] | None = None) -> dict:
+        """Per group of grid values: statistics of each index and fractions (``thresholds=["J3<3"]``)."""
+        return self._req("GET", f"/studies/{study_id}/summary", params={"threshold": thresholds or []}).json()
+
+    def study_cases_csv(self, study_id: int, path: str | Path) -> Path:
+        """Every stored case as CSV, written to ``path``."""
+        path = Path(path)
+        path.write_text(self._req("GET", f"/studies/{study_id}/cases.csv").text)
+        return path
+
+    def study_signals(self, study_id: int, cases: list[int] | None = None, worst: int = 5,
+                      by: str = "J1") -> list[dict]:
+        """Store the full signals of chosen cases of a finished study as runs (``cases`` by index,
+        else the ``worst`` N by ``by``): ``[{"index", "run_id", "created", "max_rel_diff"}]``."""
+        body = {"cases": list(cases)} if cases is not None else {"worst": worst, "by": by}
+        return self._req("POST", f"/studies/{study_id}/signals", json=body).json()["runs"]
+
+    def run_study_case(self, study_id: int, index: int, **options) -> dict:
+        """Queue a case as an ordinary experiment (``rig``, ``mode``, ``priority``, ``nominal_plant``):
+        ``{"experiment_id", "run_ids", "dropped"}``."""
+        return self._req("POST", f"/studies/{study_id}/cases/{index}/run", json=options).json()
+
+    def design_template(self, design_id: int) -> dict:
+        """What a study over a saved design's template samples (``params``, ``n_vertices``, the law)."""
+        return self._req("GET", f"/studies/templates/{design_id}").json()

@@ -2,7 +2,7 @@
 loops, desired vs measured piston displacement.
 
 Plotting lives outside the pure core: this module only reads sample rows (the channel order of
-:mod:`rt_engine.channels`). The page embeds plotly.js from the installed ``plotly`` package
+:mod:`rt_engine.core.channels`). The page embeds plotly.js from the installed ``plotly`` package
 (works offline, no CDN).
 """
 
@@ -16,7 +16,7 @@ import numpy as np
 import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
-from rt_engine.channels import CHANNEL_INDEX
+from rt_engine.core.channels import CHANNEL_INDEX
 
 __all__ = ["run_figure", "write_run_html", "TRACE_NAMES", "MAX_POINTS"]
 

@@ -2,25 +2,29 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-from typing import Annotated
+from collections.abc import Callable, Iterator
+from typing import Annotated, TypeVar
 
+import anyio.to_thread
 from fastapi import Depends, HTTPException, Path, Request, status
 from fastapi.security import OAuth2PasswordBearer
 from sqlalchemy.orm import Session
+from starlette.requests import HTTPConnection
 
 from backend.core.config import Settings
 from backend.crud.users import Principal, resolve_token
+from backend.engine_commands import CommandHub
 from backend.live import LiveHub
 from backend.models import Role
 
+T = TypeVar("T")
 MAX_ID = 2**31 - 1   # ids are 32-bit INTEGER columns
 IdPath = Annotated[int, Path(ge=1, le=MAX_ID)]
 oauth2 = OAuth2PasswordBearer(tokenUrl="/api/v1/auth/token", auto_error=False)
 ROLE_SCOPE = {"viewer": "read", "operator": "operate", "admin": "admin"}
 
 
-def get_db(request: Request) -> Iterator[Session]:
+def get_db(request: HTTPConnection) -> Iterator[Session]:   # HTTP routes and WebSockets alike
     session = request.app.state.sessionmaker()
     try:
         yield session
@@ -39,9 +43,14 @@ def get_hub(request: Request) -> LiveHub:
     return request.app.state.hub
 
 
+async def get_commands(request: Request) -> CommandHub:   # async: no thread-pool hop
+    return request.app.state.commands
+
+
 SessionDep = Annotated[Session, Depends(get_db)]
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 HubDep = Annotated[LiveHub, Depends(get_hub)]
+CommandsDep = Annotated[CommandHub, Depends(get_commands)]
 TokenDep = Annotated[str | None, Depends(oauth2)]
 
 
@@ -49,13 +58,18 @@ def _unauthorized(msg: str) -> HTTPException:
     return HTTPException(status.HTTP_401_UNAUTHORIZED, msg, headers={"WWW-Authenticate": "Bearer"})
 
 
-def get_principal(session: SessionDep, token: TokenDep) -> Principal:
+def principal_of(session: Session, token: str | None) -> Principal:
+    """The caller of a bearer token (401 if missing, invalid, expired or revoked)."""
     if not token:
         raise _unauthorized("not authenticated: send 'Authorization: Bearer <token>'")
     p = resolve_token(session, token)
     if p is None:
         raise _unauthorized("invalid, expired or revoked token")
     return p
+
+
+def get_principal(session: SessionDep, token: TokenDep) -> Principal:
+    return principal_of(session, token)
 
 
 def require_role(role: str):
@@ -73,14 +87,49 @@ def require_role(role: str):
     return dep
 
 
-def get_engine_principal(p: Annotated[Principal, Depends(get_principal)]) -> Principal:
+def engine_principal_of(session: Session, token: str | None) -> Principal:
+    """The engine of a bearer token (401 as `principal_of`; 403 for a user token)."""
+    p = principal_of(session, token)
     if p.kind != "engine":
         raise HTTPException(status.HTTP_403_FORBIDDEN, "the engine API needs an engine token")
     return p
+
+
+async def in_run_path(request: Request, work: Callable[[Session], T]) -> T:
+    """``work(session)`` on the run path: a thread of the run path's own limiter and a session of
+    its own pool (``app.state.run_sessionmaker``), so no user request -- however many, however
+    slow -- keeps an engine's call or the watchdog waiting."""
+    app = request.app
+
+    def call() -> T:
+        with app.state.run_sessionmaker() as session:
+            try:
+                return work(session)
+            except Exception:
+                session.rollback()
+                raise
+
+    return await anyio.to_thread.run_sync(call, limiter=app.state.run_limiter)
+
+
+async def get_run_path_engine(request: Request, token: TokenDep) -> Principal:
+    """The engine principal, resolved on the run path (before the body is validated: 401/403 first)."""
+    return await in_run_path(request, lambda session: engine_principal_of(session, token))
 
 
 CurrentUser = Annotated[Principal, Depends(require_role("viewer"))]
 ViewerDep = CurrentUser
 OperatorDep = Annotated[Principal, Depends(require_role("operator"))]
 AdminDep = Annotated[Principal, Depends(require_role("admin"))]
-EngineDep = Annotated[Principal, Depends(get_engine_principal)]
+EngineDep = Annotated[Principal, Depends(get_run_path_engine)]   # the engine API's caller
+
+
+def get_engine_principal(p: Annotated[Principal, Depends(get_principal)]) -> Principal:
+    """The engine principal on the request's own session: for the engine's command WebSocket
+    (no run-path hop there; it is opened once per engine connection)."""
+    if p.kind != "engine":
+        raise HTTPException(status.HTTP_403_FORBIDDEN, "the engine API needs an engine token")
+    return p
+
+
+EngineWsDep = Annotated[Principal, Depends(get_engine_principal)]

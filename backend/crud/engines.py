@@ -1,32 +1,56 @@
-"""The engine side (contracts.md §3): register, claim, heartbeat, start, samples, finish; and the
-watchdog marking runs whose engine went silent as failed."""
+"""The engine side (contracts.md §3): register, claim, heartbeat, start, finish (the samples are
+`backend.crud.samples`); and the watchdog marking runs whose engine went silent as failed."""
 
 from __future__ import annotations
 
 from datetime import timedelta
 
-import numpy as np
-from sqlalchemy import select, update
-from sqlalchemy.dialects import postgresql, sqlite
+from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from backend.core.db import utcnow
 from backend.crud.audit import audit
-from backend.crud.errors import Conflict, Forbidden, Invalid, NotFound
-from backend.models import Engine, Record, Rig, Run, RunIndices, RunSignalChunk, RunState
+from backend.crud.errors import Forbidden, Invalid, NotFound
+from backend.crud.queue import claim_gate
+from backend.crud.run_states import RunEvent, change_state, require_state
+from backend.models import ApiToken, Engine, FailCause, Record, Rig, Run, RunIndices, RunState
 from backend.models.runs import FINAL_STATES
-from rt_engine.channels import CHANNEL_NAMES, N_CHANNELS
+from rt_engine.core.channels import CHANNEL_NAMES
 
-ROW_BYTES = 8 * N_CHANNELS
 LOST_REASON = "engine heartbeat lost"
 
 
 def register(session: Session, name: str, rigs: list[dict], token_id: int, actor: str) -> Engine:
-    """Create the engine or, for a known name, take it over (new rigs, this token)."""
+    """Create the engine, or re-register it (new rigs), under the token's one engine identity.
+
+    An engine token is bound to one engine name: the one it was issued for (``engine_name``) or
+    the first it registers. It may register only under that name. A name another token holds is
+    refused (Forbidden), unless this token was issued for that name by an admin: then it replaces
+    the other token, which is revoked (token rotation).
+    """
+    token = session.get(ApiToken, token_id)
     eng = session.scalar(select(Engine).where(Engine.name == name))
+    refusal = None
+    if token.engine_name is not None and token.engine_name != name:
+        refusal = (f"this engine token is bound to engine {token.engine_name!r}; an engine named {name!r} "
+                   f"needs a token of its own (POST /api/v1/engines/tokens)")
+    elif (eng is not None and eng.token_id not in (None, token_id) and token.engine_name is None):
+        refusal = (f"engine {name!r} is bound to another engine token; only that token, or one an admin "
+                   f"issues for engine {name!r}, may register it")
+    if refusal is not None:
+        audit(session, actor, "engine.register.refused", f"token:{token_id}", {"name": name})
+        session.commit()
+        raise Forbidden(refusal)
     if eng is None:
         eng = Engine(name=name, token_id=token_id)
         session.add(eng)
+    elif eng.token_id not in (None, token_id):   # rotation: the token issued for this engine wins
+        old = session.get(ApiToken, eng.token_id)
+        if old is not None:
+            old.revoked = True
+        audit(session, actor, "engine.token.replaced", f"engine:{eng.id}",
+              {"old_token": eng.token_id, "new_token": token_id})
+    token.engine_name = name
     eng.token_id = token_id
     eng.last_seen = utcnow()
     eng.rigs.clear()
@@ -64,7 +88,8 @@ def claim(session: Session, eng: Engine, actor: str,
     """Take the next queued run for one of the engine's rigs (priority desc, id asc), or None.
 
     Postgres: ``SELECT ... FOR UPDATE SKIP LOCKED`` so concurrent engines skip each other's rows.
-    SQLite (one writer): an atomic compare-and-set ``UPDATE ... WHERE state='queued'``.
+    Either way the claim itself is `change_state`'s compare-and-set ``UPDATE ... WHERE state='queued'``
+    (on SQLite, one writer, that alone decides).
     """
     rigs = [r.name for r in eng.rigs]
     eng.last_seen = utcnow()
@@ -77,7 +102,11 @@ def claim(session: Session, eng: Engine, actor: str,
             again.last_heartbeat = utcnow()
             session.commit()
             return again, session.scalar(select(Record).where(Record.name == again.record))
-    q = (select(Run.id).where(Run.state == RunState.queued.value, Run.rig.in_(rigs))
+    gate = claim_gate(session)   # the lab queue: nothing while paused or held; the two-person rule
+    if gate is None:
+        session.commit()
+        return None
+    q = (select(Run.id).where(Run.state == RunState.queued.value, Run.rig.in_(rigs), gate)
          .order_by(Run.priority.desc(), Run.id).limit(1))
     pg = session.get_bind().dialect.name == "postgresql"
     for _ in range(20):
@@ -86,10 +115,8 @@ def claim(session: Session, eng: Engine, actor: str,
             session.commit()
             return None
         now = utcnow()
-        res = session.execute(update(Run).where(Run.id == run_id, Run.state == RunState.queued.value)
-                              .values(state=RunState.running.value, engine_id=eng.id, claimed_at=now,
-                                      last_heartbeat=now, claim_key=claim_key))
-        if res.rowcount == 1:
+        if change_state(session, run_id, RunEvent.claim, engine_id=eng.id, claimed_at=now, last_heartbeat=now,
+                        claim_key=claim_key):
             break
         session.rollback()
     else:
@@ -101,7 +128,8 @@ def claim(session: Session, eng: Engine, actor: str,
     return run, session.scalar(select(Record).where(Record.name == run.record))
 
 
-def _abort_answer(run: Run) -> tuple[bool, str | None]:
+def abort_answer(run: Run) -> tuple[bool, str | None]:
+    """What the engine is told in a heartbeat/samples answer: (abort?, reason)."""
     if run.state in FINAL_STATES:
         return True, run.reason or f"run is {run.state}"
     if run.abort_requested:
@@ -116,99 +144,44 @@ def heartbeat(session: Session, eng: Engine, run_id: int | None, progress: float
     run = None
     if run_id is not None:
         run = own_run(session, run_id, token_id)
-        if run.state == RunState.running.value:
-            run.last_heartbeat, run.progress, run.step = now, progress, step
+        if run.engine_id != eng.id:
+            raise Forbidden(f"run {run_id} was claimed by engine {run.engine_id}, not engine {eng.id}")
+        if not change_state(session, run.id, RunEvent.heartbeat, last_heartbeat=now, progress=progress,
+                            step=step):
+            session.refresh(run)   # it ended meanwhile: the answer says so
     session.commit()
     if run is None:
         return False, None, None
-    abort, reason = _abort_answer(run)
+    abort, reason = abort_answer(run)
     return abort, reason, run
 
 
 def start(session: Session, run: Run, snapshot: dict, n_steps: int, channels: list[str], actor: str) -> Run:
     if list(channels) != list(CHANNEL_NAMES):
         raise Invalid(("body", "channels"), f"channels must be exactly {list(CHANNEL_NAMES)}")
-    if run.state != RunState.running.value:
-        raise Conflict(f"run {run.id} is {run.state}, not running")
     now = utcnow()
-    run.snapshot, run.n_steps, run.started_at, run.last_heartbeat = snapshot, n_steps, now, now
+    require_state(session, run.id, RunEvent.start, snapshot=snapshot, n_steps=n_steps, started_at=now,
+                  last_heartbeat=now)
     audit(session, actor, "run.start", f"run:{run.id}", {"n_steps": n_steps})
     session.commit()
     return run
 
 
-def _insert_ignore(session: Session, values: dict) -> bool:
-    dialect = session.get_bind().dialect.name
-    mod = postgresql if dialect == "postgresql" else sqlite
-    stmt = mod.insert(RunSignalChunk).values(**values).on_conflict_do_nothing()
-    stmt = stmt.returning(RunSignalChunk.start)
-    return session.execute(stmt).first() is not None   # (rowcount is -1 here with psycopg 3)
-
-
-def parse_samples(start_row: int, body: bytes) -> np.ndarray:
-    """The rows of a samples body (Invalid if it is not whole rows of float64)."""
-    if start_row < 0:
-        raise Invalid(("query", "start"), "must be >= 0")
-    if len(body) % ROW_BYTES:
-        raise Invalid(("body",), f"{len(body)} bytes is not a whole number of rows of {N_CHANNELS} float64")
-    return np.frombuffer(body, dtype="<f8").reshape(-1, N_CHANNELS)
-
-
-def store_samples(session: Session, run: Run, start_row: int, rows: np.ndarray) -> int:
-    """Store a chunk (idempotent by start); returns the contiguous ``stored_until``.
-
-    Rows before ``stored_until`` are already stored: a resent or overlapping chunk keeps only its
-    new tail, so nothing is duplicated.
-    """
-    skip = max(0, run.stored_until - start_row)
-    new = rows[skip:]
-    start_row += skip
-    inserted = False
-    if len(new):
-        inserted = _insert_ignore(session, {"run_id": run.id, "start": start_row, "n": len(new),
-                                            "data": new.tobytes()})
-    now = utcnow()
-    alive = run.state == RunState.running.value
-    stored_until = run.stored_until
-    if inserted:
-        if start_row == run.stored_until and run.n_stored == run.stored_until:
-            stored_until = start_row + len(new)          # the usual case: no gap anywhere
-        else:
-            cur = run.stored_until
-            q = (select(RunSignalChunk.start, RunSignalChunk.n)
-                 .where(RunSignalChunk.run_id == run.id, RunSignalChunk.start >= cur)
-                 .order_by(RunSignalChunk.start))
-            for s, n in session.execute(q):
-                if s > cur:
-                    break
-                cur = max(cur, s + n)
-            stored_until = cur
-        values = {"n_stored": Run.n_stored + len(new), "stored_until": stored_until}
-        if alive:
-            values["last_heartbeat"] = now
-        session.execute(update(Run).where(Run.id == run.id).values(**values))
-    elif alive:
-        session.execute(update(Run).where(Run.id == run.id).values(last_heartbeat=now))
-    session.commit()
-    return stored_until
-
-
 def finish(session: Session, run: Run, body, actor: str) -> Run:
-    if run.state in FINAL_STATES:
-        raise Conflict(f"run {run.id} is already {run.state}")
+    """The engine's report of the end (completed, aborted or failed, with its ``fail_cause``)."""
     now = utcnow()
     reason = body.reason
     if body.state == "completed" and run.stored_until < body.n_samples:
         reason = (reason + "; " if reason else "") + (
             f"only {run.stored_until} of {body.n_samples} samples stored contiguously")
-    res = session.execute(update(Run).where(Run.id == run.id, Run.state == RunState.running.value).values(
-        state=body.state, reason=reason if body.state != "aborted" or reason else run.reason,
+    failed = body.state == RunState.failed.value
+    require_state(
+        session, run.id, RunEvent.finish, body.state,
+        reason=reason if body.state != "aborted" or reason else run.reason,
+        fail_cause=(body.fail_cause or FailCause.engine_error.value) if failed else None,
         trip_step=body.trip_step, telemetry=body.telemetry, finished_at=now,
         progress=1.0 if body.state == "completed" else run.progress,
-        step=max(run.step or 0, body.n_samples - 1)))   # a fast run may end before its first heartbeat
-    if res.rowcount != 1:
-        session.rollback()
-        raise Conflict(f"run {run.id} is not running")
+        step=max(run.step or 0, body.n_samples - 1))   # a fast run may end before its first heartbeat
     if body.indices:
         existing = session.get(RunIndices, run.id)
         if existing:
@@ -223,14 +196,13 @@ def finish(session: Session, run: Run, body, actor: str) -> Run:
 
 def mark_lost(session: Session, stale: dict[int, float]) -> list[int]:
     """Fail the given running runs (id -> timeout s) whose stored heartbeat is older than their
-    timeout; never re-queue (a hardware run must be looked at by a person)."""
+    timeout (``fail_cause`` ``engine_lost``); never re-queue (a hardware run must be looked at by
+    a person)."""
     failed = []
     for rid, timeout in stale.items():
         cutoff = utcnow() - timedelta(seconds=timeout)
-        res = session.execute(update(Run).where(Run.id == rid, Run.state == RunState.running.value,
-                                                Run.last_heartbeat < cutoff)
-                              .values(state=RunState.failed.value, reason=LOST_REASON, finished_at=utcnow()))
-        if res.rowcount == 1:
+        if change_state(session, rid, RunEvent.lose, where=(Run.last_heartbeat < cutoff,), reason=LOST_REASON,
+                        fail_cause=FailCause.engine_lost.value, finished_at=utcnow()):
             audit(session, "backend", "run.fail", f"run:{rid}", {"reason": LOST_REASON})
             failed.append(rid)
     session.commit()

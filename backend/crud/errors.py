@@ -30,3 +30,9 @@ class Invalid(CrudError):
         self.loc = tuple(loc) if isinstance(loc, list | tuple) else tuple(str(loc).split("."))
         self.msg = msg
         super().__init__(f"{'.'.join(map(str, self.loc))}: {msg}")
+
+    @classmethod
+    def of(cls, exc, prefix: tuple = ("body",)) -> Invalid:
+        """A core error (``rt_engine.core.errors.FieldError``: ``loc`` and ``msg`` as data) at
+        ``prefix + exc.loc``."""
+        return cls((*prefix, *exc.loc), exc.msg)

@@ -14,9 +14,12 @@ from sqlalchemy.orm import Session
 from backend.crud.audit import audit
 from backend.crud.errors import Invalid
 from backend.crud.records import record_by_name
-from backend.crud.rigs import hard_limits, merged_limits, tighter_limits, validate_limits
+from backend.crud.rigs import hard_limits, merged_limits
 from backend.models import Design, Experiment, Record, Rig, Run
-from backend.schemas.experiments import ExperimentCreate, ExperimentSpec, UploadRef, tf_to_json
+from backend.schemas.experiments import ExperimentCreate, UploadRef
+from rt_engine.core.errors import FieldError
+from rt_engine.core.runspec import RunSpec, SpecError, check_size
+from rt_engine.core.safety import PEAK_KEYS, Limits, LimitsError, tightest_limits
 
 ALWAYS_KNOWN_RIGS = {"virtual"}   # the in-process simulated rig every engine offers
 # the envelope check simulates the whole run (at 0.5 ms, 600 s -- the engine's longest run -- is
@@ -24,7 +27,6 @@ ALWAYS_KNOWN_RIGS = {"virtual"}   # the in-process simulated rig every engine of
 MAX_CHECK_STEPS = 1_200_000
 # predictions hold the GIL (the compiled loop) and up to ~200 MB each: one at a time per process
 _PREDICTING = threading.Semaphore(1)
-PEAK_KEYS = ("stroke_m", "force_n", "velocity_mps", "voltage_max", "drift_m")
 
 
 def _resolve_record(session: Session, ref, loc: tuple) -> Record:
@@ -48,43 +50,19 @@ def _rig_info(session: Session, rig: str) -> bool:
     return any(r.hardware for r in rows)
 
 
-def normalise_spec(session: Session, spec: ExperimentSpec, record: Record) -> dict:
-    """The stored run spec (contracts.md §2): record by name, controller_tf resolved, defaults filled."""
-    d = spec.model_dump(mode="json", exclude={"name", "priority", "batch"})
-    d["record"] = record.name
-    if spec.design_id is not None:
-        design = session.get(Design, spec.design_id)
-        if design is None:
-            raise Invalid(("body", "design_id"), f"no design with id {spec.design_id}")
-        if not design.controller_tf:
-            raise Invalid(("body", "design_id"), f"design {spec.design_id} has no controller")
-        d["controller_tf"] = tf_to_json(design.controller_tf)
-    else:
-        d["controller_tf"] = tf_to_json(spec.controller_tf)
-    check_params(d)
-    return d
-
-
-def _core_error(exc: Exception) -> Invalid:
-    """A core error (``"field: problem"``, e.g. ParamsError, SpecError, RecordError) as a 422."""
-    msg = str(exc)
-    field = msg.split(":", 1)[0].strip()
-    ok = field and all(part.isidentifier() for part in field.split("."))
-    loc = ("body", *field.split(".")) if ok else ("body",)
-    return Invalid(loc, msg.split(":", 1)[1].strip() if ok and ":" in msg else msg)
-
-
-def check_params(d: dict) -> None:
-    """The core's own parameter checks (e.g. dt against the RK4 stability limit), as a 422."""
+def _with_design(session: Session, spec: RunSpec) -> RunSpec:
+    """The spec with its saved design's controller (``design_id`` resolved to ``controller_tf``)."""
+    if spec.design_id is None:
+        return spec
+    design = session.get(Design, spec.design_id)
+    if design is None:
+        raise Invalid(("body", "design_id"), f"no design with id {spec.design_id}")
+    if not design.controller_tf:
+        raise Invalid(("body", "design_id"), f"design {spec.design_id} has no controller")
     try:
-        from rt_engine.params import SimulationParams
-    except ImportError:   # the core is not installed: the schema checks stand alone
-        return
-    try:
-        SimulationParams(dt=d["dt"], controller=d["controller"], scale=d["scale"], law=dict(d["law"]),
-                         controller_tf=d["controller_tf"], realism=dict(d["realism"]))
-    except (ValueError, TypeError) as exc:
-        raise _core_error(exc) from None
+        return spec.replace(controller_tf=design.controller_tf)
+    except SpecError as exc:   # a design the core refuses to run (e.g. an improper controller)
+        raise Invalid(("body", "design_id"), f"design {spec.design_id}'s controller: {exc}") from None
 
 
 @dataclass
@@ -104,15 +82,16 @@ def plan_experiment(session: Session, body: ExperimentCreate) -> tuple[bool, lis
     """Validate a spec (or batch) against the lab and list the runs it makes; writes nothing.
 
     Returns (whether the rig is hardware, the runs: one, or records x controllers for a batch).
-    Invalid (422 naming the field) for an unknown rig/record/design, a hardware rig in fast mode,
-    bad limit overrides or parameters the core refuses.
+    The spec itself the core has checked (``body.spec``); here: Invalid (422 naming the field) for
+    an unknown rig/record/design, or a hardware rig in fast mode.
     """
-    hardware = _rig_info(session, body.rig)
-    if hardware and body.mode != "realtime":
-        raise Invalid(("body", "mode"), f"rig {body.rig!r} is hardware: mode must be 'realtime'")
-    validate_limits(body.limits, ("body", "limits"))
+    spec = body.spec
+    hardware = _rig_info(session, spec.rig)
+    if hardware and spec.mode != "realtime":
+        raise Invalid(("body", "mode"), f"rig {spec.rig!r} is hardware: mode must be 'realtime'")
+    spec = _with_design(session, spec)
     records = [body.record]
-    controllers = [body.controller]
+    controllers = [spec.controller]
     if body.batch is not None:
         records = body.batch.records or records
         controllers = body.batch.controllers or controllers
@@ -120,12 +99,17 @@ def plan_experiment(session: Session, body: ExperimentCreate) -> tuple[bool, lis
     for i, rec_ref in enumerate(records):
         loc = ("body", "batch", "records", i) if body.batch and body.batch.records else ("body", "record")
         record = _resolve_record(session, rec_ref, loc)
+        try:   # steps and memory capped before anything is allocated (without duration: the record's)
+            check_size(spec.dt, spec.duration if spec.duration is not None else (record.npts - 1) * record.dt)
+        except SpecError as exc:
+            raise Invalid.of(exc) from None
         for ctrl in controllers:
-            spec = body.model_copy(update={"controller": ctrl})
-            if (spec.controller_tf is not None or spec.design_id is not None) and not ctrl.endswith("qft"):
-                spec = spec.model_copy(update={"controller_tf": None, "design_id": None})
-            d = normalise_spec(session, spec, record)
-            planned.append(PlannedRun(record.name, ctrl, d, record.dt, record.source, record.accel_g))
+            try:
+                run = spec.with_controller(ctrl).replace(record=record.name)
+            except SpecError as exc:
+                raise Invalid.of(exc) from None
+            planned.append(PlannedRun(record.name, ctrl, run.to_dict(), record.dt, record.source,
+                                      record.accel_g))
     return hardware, planned
 
 
@@ -133,12 +117,11 @@ def effective_limits(session: Session, rig: str, spec_limits: dict) -> tuple[dic
     """(hard limits, effective limits, overrides the engine would refuse) of a run on ``rig``.
 
     The rig's hard limits (`backend.crud.rigs.hard_limits`) tightened by the lab-set limits and the
-    spec's own overrides (`merged_limits`, exactly what the claim hands the engine). An override
-    looser than the hard limit is refused by the engine at claim time (``rt_engine.safety.Limits
-    .tightened``): each one is returned as a violation text, and the hard limit is used.
+    spec's own overrides (`merged_limits`, exactly what the claim hands the engine), with the one
+    merge, ``rt_engine.core.safety.tightest_limits``. An override looser than the hard limit is
+    refused by the engine at claim time (``Limits.tightened``): each one is returned as a violation
+    text, and the hard limit is used.
     """
-    from rt_engine.safety import Limits, LimitsError
-
     hard = hard_limits(session, rig)
     claimed = merged_limits(session, rig, spec_limits)
     try:
@@ -151,7 +134,7 @@ def effective_limits(session: Session, rig: str, spec_limits: dict) -> tuple[dic
             hard_l.tightened({key: value})
         except LimitsError as exc:
             beyond.append(f"{exc} (the engine refuses such a run)")
-    eff = tighter_limits(hard, claimed)
+    eff = tightest_limits(hard, claimed)
     try:
         Limits.from_dict(eff)
     except LimitsError as exc:
@@ -166,17 +149,16 @@ def _finite(v: float) -> float | None:
 def predict_run(run: PlannedRun, rig: str, hardware: bool, hard: dict, limits: dict) -> dict:
     """The envelope check of one run: its prediction on the virtual rig, peaks and violations.
 
-    The engine's own preparation (``rt_engine.engine.prepare_run``: the same validation, record
-    resampling, step count and effective limits as at claim time), then ``rt_engine.engine.predict``
-    and ``rt_engine.safety.envelope_peaks`` / ``envelope_violations``: the prediction is the run as
+    The engine's own preparation (``rt_engine.core.spec.prepare_run``: the same validation, record
+    resampling, step count and effective limits as at claim time), then ``rt_engine.core.spec.predict``
+    and ``rt_engine.core.safety.envelope_peaks`` / ``envelope_violations``: the prediction is the run as
     it will go (the law's voltage clamped to the rig's range), the same one the engine's pre-run
     check makes on a hardware rig; on the virtual rig the engine's per-step monitor trips the run
     at the first violation. Blocking (simulates): call it from a worker thread.
     """
-    from rt_engine.engine import predict, prepare_run
-    from rt_engine.model.ground_motion import GroundMotion
-    from rt_engine.rigs.virtual import VirtualRig
-    from rt_engine.safety import Limits, envelope_peaks, envelope_violations
+    from rt_engine.core.model.ground_motion import GroundMotion
+    from rt_engine.core.safety import envelope_peaks, envelope_violations
+    from rt_engine.core.spec import RigProfile, predict, prepare_run
 
     spec = {**run.spec, "limits": limits}
     try:
@@ -189,13 +171,13 @@ def predict_run(run: PlannedRun, rig: str, hardware: bool, hard: dict, limits: d
             raise Invalid(("body", field), f"{duration:g} s at dt {spec['dt']:g} s is {steps} steps; the "
                           f"envelope check predicts at most {MAX_CHECK_STEPS} (shorten duration or raise dt)")
         with _PREDICTING:
-            prep = prepare_run(spec, VirtualRig(rig, Limits.from_dict(hard)), record, envelope=False,
+            prep = prepare_run(spec, RigProfile(rig, False, Limits.from_dict(hard)), record, envelope=False,
                                reference=False)
             signals = predict(prep.params, prep.ag)   # as the run goes: voltage clamped to the rig's range
     except Invalid:
         raise
-    except (ValueError, TypeError) as exc:
-        raise _core_error(exc) from None
+    except FieldError as exc:   # SpecError, RecordError, ...: located by the core
+        raise Invalid.of(exc) from None
     peaks = envelope_peaks(signals)
     violations = envelope_violations(signals, prep.limits)
     return {"record": run.record, "controller": run.controller, "rig": rig, "hardware": hardware,
@@ -232,10 +214,26 @@ def check_experiment(session: Session, body: ExperimentCreate) -> dict:
     Blocking (simulates each run): call it from a worker thread (a sync route does).
     """
     hardware, planned = plan_experiment(session, body)
-    hard, limits, beyond = effective_limits(session, body.rig, body.limits)
+    rig = body.spec.rig
+    hard, limits, beyond = effective_limits(session, rig, body.spec.limits)
     session.rollback()   # read-only: give the connection back while simulating
-    runs = [_verdict(predict_run(r, body.rig, hardware, hard, limits), beyond) for r in planned]
-    return _summary(runs, body.rig, hardware, limits)
+    runs = [_verdict(predict_run(r, rig, hardware, hard, limits), beyond) for r in planned]
+    return _summary(runs, rig, hardware, limits)
+
+
+def refuse_beyond_envelope(session: Session, rig: str, spec_limits: dict, planned: list[PlannedRun]) -> None:
+    """The hardware-rig gate of queueing: Invalid (422, nothing stored) if any planned run's
+    prediction exceeds the rig's effective limits. Rolls back (nothing is written before it)."""
+    hard, limits, beyond = effective_limits(session, rig, spec_limits)
+    session.rollback()   # nothing written yet: give the connection back while simulating
+    bad = []
+    for r in planned:
+        v = _verdict(predict_run(r, rig, True, hard, limits), beyond)
+        bad += [f"{r.record}/{r.controller}: {x}" if len(planned) > 1 else x for x in v["violations"]]
+    if bad:
+        raise Invalid(("body", "limits"), f"not queued: on hardware rig {rig!r} the predicted run "
+                      f"exceeds the effective limits: {'; '.join(bad)} (POST /api/v1/experiments/check "
+                      "shows the prediction)")
 
 
 def create_experiment(session: Session, body: ExperimentCreate, actor: str, user_id: int | None):
@@ -245,24 +243,16 @@ def create_experiment(session: Session, body: ExperimentCreate, actor: str, user
     exceed the effective limits nothing is stored (Invalid, 422, naming the violated limits).
     """
     hardware, planned = plan_experiment(session, body)
+    spec = body.spec
     if hardware:
-        hard, limits, beyond = effective_limits(session, body.rig, body.limits)
-        session.rollback()   # nothing written yet: give the connection back while simulating
-        bad = []
-        for r in planned:
-            v = _verdict(predict_run(r, body.rig, hardware, hard, limits), beyond)
-            bad += [f"{r.record}/{r.controller}: {x}" if len(planned) > 1 else x for x in v["violations"]]
-        if bad:
-            raise Invalid(("body", "limits"), f"not queued: on hardware rig {body.rig!r} the predicted run "
-                          f"exceeds the effective limits: {'; '.join(bad)} (POST /api/v1/experiments/check "
-                          "shows the prediction)")
-    exp = Experiment(name=body.name, request=body.model_dump(mode="json"), created_by=user_id)
+        refuse_beyond_envelope(session, spec.rig, spec.limits, planned)
+    exp = Experiment(name=body.name, request=body.request_json(), created_by=user_id)
     session.add(exp)
     session.flush()
     runs = []
     for p in planned:
         run = Run(experiment_id=exp.id, priority=body.priority, record=p.record, controller=p.controller,
-                  rig=body.rig, mode=body.mode, hardware=hardware, spec=p.spec, created_by=user_id)
+                  rig=spec.rig, mode=spec.mode, hardware=hardware, spec=p.spec, created_by=user_id)
         session.add(run)
         runs.append(run)
     session.flush()

@@ -23,7 +23,7 @@ def _row_from_motion(gm, source: str, filename: str, uploaded_by: int | None) ->
 
 def seed_builtin_records(session: Session) -> int:
     """Insert the built-in records missing from the table; returns how many were added."""
-    from rt_engine.model.ground_motion import BUILTIN_RECORDS, load_record
+    from rt_engine.core.model.ground_motion import BUILTIN_RECORDS, load_record
 
     have = set(session.scalars(select(Record.name)))
     added = 0
@@ -59,7 +59,7 @@ def record_by_name(session: Session, name: str) -> Record | None:
 def upload_record(session: Session, *, text: str, filename: str, name: str | None, fmt: str | None,
                   uploaded_by: int | None) -> Record:
     """Parse an AT2 or CSV upload (``RecordError`` -> 422 naming the line) and store it."""
-    from rt_engine.model.ground_motion import BUILTIN_RECORDS, RecordError, parse_at2, parse_csv
+    from rt_engine.core.model.ground_motion import BUILTIN_RECORDS, RecordError, parse_at2, parse_csv
 
     stem = re.sub(r"\.[A-Za-z0-9]+$", "", filename or "") or "upload"
     name = name or re.sub(r"[^A-Za-z0-9_.-]", "_", stem)[:100]

@@ -1,4 +1,4 @@
-"""Engines and their rigs, ground-motion records, QFT designs."""
+"""Engines and their rigs, ground-motion records, QFT designs, the lab's per-rig limits and settings."""
 
 from __future__ import annotations
 
@@ -80,5 +80,16 @@ class RigLimit(Base):
     __tablename__ = "rig_limits"
     rig_name: Mapped[str] = mapped_column(String(100), primary_key=True)
     limits: Mapped[dict] = mapped_column(JSON, default=dict)
+    updated_by: Mapped[str] = mapped_column(String(100), default="")
+    updated_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow)
+
+
+class RigSetting(Base):
+    """Per-rig lab settings an admin sets. ``two_person``: a hardware run on the rig is claimed only
+    once an operator other than its submitter approved it (``POST /runs/{id}/approve``)."""
+
+    __tablename__ = "rig_settings"
+    rig_name: Mapped[str] = mapped_column(String(100), primary_key=True)
+    two_person: Mapped[bool] = mapped_column(Boolean, default=False)
     updated_by: Mapped[str] = mapped_column(String(100), default="")
     updated_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow)

@@ -5,8 +5,21 @@ from __future__ import annotations
 import enum
 from datetime import datetime
 
-from sqlalchemy import JSON, Boolean, DateTime, Float, ForeignKey, Index, Integer, LargeBinary, String
-from sqlalchemy.orm import Mapped, mapped_column
+from sqlalchemy import (
+    JSON,
+    Boolean,
+    DateTime,
+    Float,
+    ForeignKey,
+    Index,
+    Integer,
+    LargeBinary,
+    String,
+    Text,
+    select,
+    text,
+)
+from sqlalchemy.orm import Mapped, column_property, mapped_column
 
 from backend.core.db import utcnow
 from backend.models.base import Base
@@ -24,6 +37,15 @@ class RunState(enum.StrEnum):
 FINAL_STATES = {RunState.completed, RunState.failed, RunState.aborted, RunState.cancelled}
 
 
+class FailCause(enum.StrEnum):
+    """Why a run is ``failed`` (``runs.fail_cause``; null for a run in any other state)."""
+
+    engine_lost = "engine_lost"          # the heartbeat watchdog: its engine died or went silent
+    engine_refused = "engine_refused"    # the engine refused the spec at preparation
+    loop_died = "loop_died"              # the engine's real-time loop process died mid-run
+    engine_error = "engine_error"        # any other failure the engine reported
+
+
 class Experiment(Base):
     __tablename__ = "experiments"
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
@@ -31,6 +53,8 @@ class Experiment(Base):
     request: Mapped[dict] = mapped_column(JSON)     # the body as posted
     created_by: Mapped[int | None] = mapped_column(Integer, nullable=True)
     created_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow)
+    notes: Mapped[str] = mapped_column(Text, default="", server_default="")
+    tags: Mapped[list] = mapped_column(JSON, default=list, server_default=text("'[]'"))
 
 
 class Run(Base):
@@ -63,9 +87,19 @@ class Run(Base):
     finished_at: Mapped[datetime | None] = mapped_column(DateTime, nullable=True)
     last_heartbeat: Mapped[datetime | None] = mapped_column(DateTime, nullable=True)
     abort_requested: Mapped[bool] = mapped_column(Boolean, default=False)
-    reason: Mapped[str | None] = mapped_column(String(500), nullable=True)
+    reason: Mapped[str | None] = mapped_column(String(500), nullable=True)   # for people
+    fail_cause: Mapped[str | None] = mapped_column(String(32), nullable=True)  # a FailCause, for code
     trip_step: Mapped[int | None] = mapped_column(Integer, nullable=True)
     telemetry: Mapped[dict | None] = mapped_column(JSON, nullable=True)
+    notes: Mapped[str] = mapped_column(Text, default="", server_default="")
+    tags: Mapped[list] = mapped_column(JSON, default=list, server_default=text("'[]'"))
+    # read with the run in the same SELECT (no query per listed run)
+    experiment_name: Mapped[str] = column_property(
+        select(Experiment.name).where(Experiment.id == experiment_id).correlate_except(Experiment)
+        .scalar_subquery())
+    # the two-person rule: the operator (not the submitter) who approved the run, and when
+    approved_by: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    approved_at: Mapped[datetime | None] = mapped_column(DateTime, nullable=True)
 
 
 class RunSignalChunk(Base):

@@ -39,6 +39,9 @@ class ApiToken(Base):
     name: Mapped[str] = mapped_column(String(200), default="")
     user_id: Mapped[int | None] = mapped_column(ForeignKey("users.id", ondelete="CASCADE"), nullable=True)
     scopes: Mapped[str] = mapped_column(String(200), default="")   # space-separated
+    # an engine token is bound to one engine identity: the name it was issued for, or the one it
+    # first registered; it can register only under that name (backend.crud.engines.register)
+    engine_name: Mapped[str | None] = mapped_column(String(100), nullable=True)
     expires_at: Mapped[datetime | None] = mapped_column(DateTime, nullable=True)
     revoked: Mapped[bool] = mapped_column(Boolean, default=False)
     created_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow)

@@ -1,116 +1,139 @@
-"""The experiment spec (contracts.md §2) and batches of it."""
+"""The experiment request (contracts.md §2) and the envelope check's answer.
+
+The run spec's fields, defaults, bounds and checks are the core's (`rt_engine.core.runspec.RunSpec`,
+one owner): `ExperimentCreate` hands them to ``RunSpec.from_dict`` and reports its errors with the
+field locations the core gives (``SpecError.errors``: ``loc``/``msg`` as data). Only what the web
+alone has is checked here: a record by upload id, a batch (records x controllers), a name and a
+priority, and that a saved design and a ``controller_tf`` are not both given.
+"""
 
 from __future__ import annotations
 
 import math
-from typing import Annotated, Literal
+from typing import Any
 
-from pydantic import BaseModel, Field, field_validator, model_validator
+from pydantic import BaseModel, Field, PrivateAttr, ValidationError, field_validator, model_validator
+from pydantic_core import InitErrorDetails, PydanticCustomError
 
 from backend.schemas.common import Strict
-from rt_engine.spec import MAX_DURATION_S  # the engine's own limit: one definition
+from rt_engine.core.model.ground_motion import DEFAULT_RECORD
+from rt_engine.core.runspec import SPEC_KEYS, RunSpec, SpecError
 
-CONTROLLERS = ("uncontrolled", "passive-off", "passive-on", "clipped-qft", "model-qft")
-ControllerName = Literal["uncontrolled", "passive-off", "passive-on", "clipped-qft", "model-qft"]
-FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
-# a complex number: a real, or [re, im]
-ComplexIn = FiniteFloat | Annotated[list[FiniteFloat], Field(min_length=2, max_length=2)]
-MAX_DT = 1e-2   # coarse bound; the RK4 stability limit (~8.9e-4 s, MODEL.md) is checked by rt_engine.params
+_CORE_SCHEMA = RunSpec.json_schema()["properties"]
+MAX_RECORD_NAME = 100   # the records table's name column
+MAX_BATCH_RUNS = 500
+
+
+def _validation_error(errors) -> ValidationError:
+    """Core field errors (``loc``, ``msg``) as pydantic's: FastAPI answers them as 422s."""
+    return ValidationError.from_exception_data("ExperimentCreate", [
+        InitErrorDetails(type=PydanticCustomError("value_error", "{msg}", {"msg": e.msg}), loc=e.loc,
+                         input=None) for e in errors])
 
 
 class UploadRef(Strict):
     upload_id: int = Field(ge=1, le=2**31 - 1)
 
 
-class ControllerTF(Strict):
-    gain: FiniteFloat
-    zeros: list[ComplexIn] = Field(default_factory=list, max_length=50)
-    poles: list[ComplexIn] = Field(default_factory=list, max_length=50)
-
-    @model_validator(mode="after")
-    def _proper(self) -> ControllerTF:
-        if len(self.zeros) > len(self.poles):
-            raise ValueError("controller_tf: more zeros than poles (improper controller)")
-        return self
+class Batch(Strict):
+    records: list[str | UploadRef] = Field(default_factory=list, max_length=100)
+    controllers: list[str] = Field(default_factory=list, max_length=5,
+                                   description="controller names (rt_engine.core.control.laws.CONTROLLERS)")
 
 
-class Law(Strict):
-    sc: float = Field(default=175.1, gt=0, allow_inf_nan=False)
-    feedback_sign: Literal[-1, 1] = -1
-    coupling: bool = True
+def _core_schema(schema: dict) -> None:
+    """The spec fields' JSON Schema: the core's (`RunSpec.json_schema`)."""
+    props = schema.get("properties", {})
+    for name, core in _CORE_SCHEMA.items():
+        if name in props and name != "record":
+            props[name] = {"title": props[name].get("title", name), **core}
 
 
-class Realism(Strict):
-    lvdt_noise_m: float = Field(default=0.0, ge=0, le=1.0, allow_inf_nan=False)
-    loadcell_noise_n: float = Field(default=0.0, ge=0, le=1e6, allow_inf_nan=False)
-    adc_bits: int | None = Field(default=None, ge=2, le=32)
-    extra_delay_steps: int = Field(default=0, ge=0, le=10000)
+class ExperimentCreate(Strict):
+    """One experiment: its run spec (the core's `RunSpec` fields) becomes one queued run; a batch
+    makes records x controllers runs of it, grouped."""
 
+    model_config = {**Strict.model_config, "json_schema_extra": _core_schema}
 
-class ExperimentSpec(Strict):
-    """One experiment: becomes one queued run."""
-
-    record: str | UploadRef = Field(default="elcentro", description="built-in or uploaded record name, "
+    # web only: a record may be an upload, by id
+    record: str | UploadRef = Field(default=DEFAULT_RECORD, description="built-in or uploaded record name, "
                                     "or {\"upload_id\": id}")
-    scale: float = Field(default=0.4, gt=0, le=100, allow_inf_nan=False)
-    controller: ControllerName = "clipped-qft"
-    controller_tf: ControllerTF | None = None
-    design_id: int | None = Field(default=None, ge=1, le=2**31 - 1)
-    law: Law = Field(default_factory=Law)
-    rig: str = Field(default="virtual", min_length=1, max_length=100)
-    mode: Literal["fast", "realtime"] = "fast"
-    dt: float = Field(default=5e-4, gt=0, le=MAX_DT, allow_inf_nan=False,
-                      description="loop step, s (must be below the RK4 stability limit, ~8.9e-4)")
-    duration: float | None = Field(default=None, gt=0, le=MAX_DURATION_S, allow_inf_nan=False)
-    limits: dict[str, FiniteFloat] = Field(default_factory=dict, max_length=50)
-    realism: Realism = Field(default_factory=Realism)
+    # the run spec: any JSON here, checked by the core (`_run_spec`); the API document shows the
+    # core's types, defaults and bounds (`_core_schema`)
+    scale: Any = None
+    controller: Any = None
+    controller_tf: Any = None
+    design_id: Any = None
+    law: Any = None
+    rig: Any = None
+    mode: Any = None
+    dt: Any = None
+    duration: Any = None
+    limits: Any = None
+    realism: Any = None
+    # web only
+    name: str = Field(default="", max_length=200)
+    priority: int = Field(default=0, ge=-1000, le=1000)
+    batch: Batch | None = None
+    _spec: RunSpec = PrivateAttr()
 
     @field_validator("record")
     @classmethod
     def _record_name(cls, v):
-        if isinstance(v, str) and not (0 < len(v) <= 100):
-            raise ValueError("record name must be 1..100 characters")
+        if isinstance(v, str) and not (0 < len(v) <= MAX_RECORD_NAME):
+            raise ValueError(f"record name must be 1..{MAX_RECORD_NAME} characters")
         return v
 
     @model_validator(mode="after")
-    def _one_controller_source(self) -> ExperimentSpec:
-        if self.controller_tf is not None and self.design_id is not None:
-            raise ValueError("give controller_tf or design_id, not both")
-        has_tf = self.controller_tf is not None or self.design_id is not None
-        if has_tf and not self.controller.endswith("qft"):
-            raise ValueError(f"controller_tf/design_id need a QFT controller, not {self.controller!r}")
-        return self
-
-
-class Batch(Strict):
-    records: list[str | UploadRef] = Field(default_factory=list, max_length=100)
-    controllers: list[ControllerName] = Field(default_factory=list, max_length=5)
-
-
-class ExperimentCreate(ExperimentSpec):
-    """A spec, optionally with a batch: records x controllers, one run each, grouped."""
-
-    name: str = Field(default="", max_length=200)
-    priority: int = Field(default=0, ge=-1000, le=1000)
-    batch: Batch | None = None
-
-    @model_validator(mode="after")
-    def _batch_size(self) -> ExperimentCreate:
+    def _run_spec(self) -> ExperimentCreate:
+        """The core checks the spec (every field given; the rest are its defaults)."""
+        given = {k: getattr(self, k) for k in self.model_fields_set & SPEC_KEYS}
+        if not isinstance(self.record, str):
+            given.pop("record", None)   # an upload: resolved to its name when planned
+        try:
+            spec = RunSpec.from_dict(given)
+        except SpecError as exc:
+            raise _validation_error(exc.errors) from None
+        if spec.controller_tf is not None and spec.design_id is not None:
+            raise _validation_error([SpecError("design_id", "give controller_tf or design_id, not both")])
+        bad = []
+        for i, ctrl in enumerate(self.batch.controllers if self.batch else ()):
+            try:
+                spec.with_controller(ctrl)
+            except SpecError as exc:
+                bad += [SpecError(("batch", "controllers", i), e.msg) for e in exc.errors]
+        if bad:
+            raise _validation_error(bad)
         if self.batch is not None:
             n = max(1, len(self.batch.records)) * max(1, len(self.batch.controllers))
-            if n > 500:
-                raise ValueError(f"batch: {n} runs, at most 500")
+            if n > MAX_BATCH_RUNS:
+                raise ValueError(f"batch: {n} runs, at most {MAX_BATCH_RUNS}")
+        self._spec = spec
         return self
+
+    @property
+    def spec(self) -> RunSpec:
+        """The run spec, checked by the core (for an uploaded record: ``record`` is the default
+        until planned)."""
+        return self._spec
+
+    def request_json(self) -> dict:
+        """The request as stored with its experiment: the spec with the core's defaults filled,
+        and the web's fields."""
+        web = self.model_dump(mode="json", include={"record", "name", "priority", "batch"})
+        return {**self._spec.to_dict(), **web}
 
 
 class ExperimentPublic(BaseModel):
     id: int
     name: str
     run_ids: list[int]
+    notes: str = ""
+    tags: list[str] = Field(default_factory=list)
 
 
 class EnvelopePeaks(BaseModel):
-    """Peaks of the predicted run (``rt_engine.safety.envelope_peaks``); null if not finite."""
+    """Peaks of the predicted run (``rt_engine.core.safety.envelope_peaks``); null if not finite."""
 
     stroke_m: float | None = Field(description="max |piston stroke|, m")
     force_n: float | None = Field(description="max |damper force|, N")
@@ -143,11 +166,11 @@ class ExperimentCheck(RunCheck):
     runs: list[RunCheck]
 
 
-def tf_to_json(tf: ControllerTF | dict | None) -> dict | None:
-    """Normalise a controller TF: complex numbers as [re, im]."""
+def tf_to_json(tf: dict | None) -> dict | None:
+    """Normalise a controller TF (a design's): complex numbers as [re, im]."""
     if tf is None:
         return None
-    d = tf.model_dump() if isinstance(tf, ControllerTF) else dict(tf)
+    d = dict(tf)
 
     def c(z):
         if isinstance(z, list | tuple):

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-from datetime import datetime
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic_core import PydanticCustomError
 
-from backend.schemas.common import Strict
+from backend.schemas.common import Strict, UtcTime
 
 
 class RecordPublic(BaseModel):
@@ -20,7 +20,7 @@ class RecordPublic(BaseModel):
     npts: int
     pga_g: float
     duration: float
-    created_at: datetime
+    created_at: UtcTime
 
 
 class RecordsPublic(BaseModel):
@@ -28,15 +28,54 @@ class RecordsPublic(BaseModel):
     count: int
 
 
+# Upper bounds on a design's search options for a web request (the toolbox allows more: maxiter
+# 10000, popsize 200, 600 s), so that one request cannot hold a server thread, and the toolbox
+# (one evaluation at a time, backend.crud.designs), for minutes. "auto" is the loop shaper,
+# "auto_prefilter" the prefilter search (docs/qft.md); smaller values and the rest of the
+# description are the toolbox's to check.
+SEARCH_CAPS: dict[str, dict[str, float]] = {
+    "auto": {"maxiter": 1000, "popsize": 50, "time_limit_s": 30.0},
+    "auto_prefilter": {"maxiter": 1000, "time_limit_s": 30.0},
+}
+
+
+def _cap_searches(description: dict[str, Any]) -> dict[str, Any]:
+    errors = []
+    for key, caps in SEARCH_CAPS.items():
+        opts = description.get(key)
+        if not isinstance(opts, dict):
+            continue
+        for opt, cap in caps.items():
+            x = opts.get(opt)
+            if isinstance(x, int | float) and not isinstance(x, bool) and x > cap:
+                errors.append({"type": PydanticCustomError(
+                    "search_cap", "at most {cap} for a request to the server (so one design cannot hold "
+                    "it for minutes)", {"cap": cap}), "loc": (key, opt), "input": x})
+    if errors:   # raised here, pydantic reports them under description.<key>.<opt>
+        raise ValidationError.from_exception_data("description", errors)
+    return description
+
+
 class DesignCreate(Strict):
     name: str = Field(min_length=1, max_length=200)
     auto: bool = False
     description: dict[str, Any]
 
+    _caps = field_validator("description")(_cap_searches)
+
 
 class DesignEvaluate(Strict):
     auto: bool = False
     description: dict[str, Any]
+    parts: Literal["all", "analysis"] = "all"
+
+    _caps = field_validator("description")(_cap_searches)
+
+
+class DesignExport(Strict):
+    controller: dict[str, Any]
+    format: Literal["python", "matlab", "json"] = "python"
+    name: str = Field(default="design", min_length=1, max_length=200)
 
 
 class DesignPublic(BaseModel):
@@ -48,7 +87,7 @@ class DesignPublic(BaseModel):
     result: dict
     controller_tf: dict | None
     created_by: int | None
-    created_at: datetime
+    created_at: UtcTime
 
 
 class DesignsPublic(BaseModel):
@@ -62,7 +101,24 @@ class RigIn(BaseModel):
     name: str = Field(min_length=1, max_length=100)
     kind: str = Field(default="virtual", min_length=1, max_length=32)
     hardware: bool = False
-    limits: dict[str, Any] = Field(default_factory=dict)
+    limits: dict[str, Any] = Field(default_factory=dict, max_length=50,
+                                   description="hard limits (rt_engine.core.safety.Limits keys, checked as "
+                                               "the engine's Limits checks them); unknown keys are kept "
+                                               "and ignored")
+
+    @field_validator("limits")
+    @classmethod
+    def _limits_are_limits(cls, v: dict[str, Any]) -> dict[str, Any]:
+        from dataclasses import fields
+
+        from rt_engine.core.safety import Limits, LimitsError
+
+        known = {f.name for f in fields(Limits)}
+        try:
+            Limits.from_dict({k: x for k, x in v.items() if k in known})
+        except (LimitsError, OverflowError) as exc:   # NaN, "abc", <= 0, voltage_min >= voltage_max
+            raise ValueError(str(exc)) from None
+        return v
 
 
 class RigPublic(BaseModel):
@@ -77,8 +133,8 @@ class EnginePublic(BaseModel):
     id: int
     name: str
     state: Literal["online", "offline"]
-    registered_at: datetime
-    last_seen: datetime
+    registered_at: UtcTime
+    last_seen: UtcTime
     rigs: list[RigPublic]
     run_id: int | None
 
@@ -141,10 +197,19 @@ class EngineStart(BaseModel):
 class EngineFinish(BaseModel):
     state: Literal["completed", "aborted", "failed"]
     reason: str | None = Field(default=None, max_length=500)
+    fail_cause: Literal["engine_refused", "loop_died", "engine_error"] | None = Field(
+        default=None, description="why a failed run failed (default engine_error); only with state failed")
     trip_step: int | None = Field(default=None, ge=0, le=MAX_INT)
     n_samples: int = Field(ge=0, le=MAX_INT)
     indices: dict[str, Any] = Field(default_factory=dict)
     telemetry: dict[str, Any] = Field(default_factory=dict)
+
+    @field_validator("fail_cause")
+    @classmethod
+    def _only_when_failed(cls, v, info):
+        if v is not None and info.data.get("state") != "failed":
+            raise ValueError(f"only a failed run has a fail_cause (state is {info.data.get('state')!r})")
+        return v
 
 
 class ClaimRecord(BaseModel):
@@ -160,7 +225,7 @@ class ClaimAnswer(BaseModel):
 
 
 class RigLimitsUpdate(BaseModel):
-    """Lab-set limits of a rig (keys of rt_engine.safety.Limits: stroke_m, force_n, voltage_min,
+    """Lab-set limits of a rig (keys of rt_engine.core.safety.Limits: stroke_m, force_n, voltage_min,
     voltage_max, velocity_mps, drift_m, timeout_steps)."""
 
     model_config = ConfigDict(extra="forbid")
@@ -171,7 +236,22 @@ class RigLimitsPublic(BaseModel):
     name: str
     lab_limits: dict
     updated_by: str | None = None
-    updated_at: datetime | None = None
+    updated_at: UtcTime | None = None
+
+
+class RigSettingsUpdate(BaseModel):
+    """Per-rig lab settings. ``two_person``: hardware runs on the rig need a second operator's
+    approval (``POST /runs/{id}/approve``) before an engine may claim them."""
+
+    model_config = ConfigDict(extra="forbid")
+    two_person: bool
+
+
+class RigSettingsPublic(BaseModel):
+    name: str
+    two_person: bool
+    updated_by: str | None = None
+    updated_at: UtcTime | None = None
 
 
 class RigInfo(BaseModel):
@@ -179,10 +259,13 @@ class RigInfo(BaseModel):
     kind: str | None
     hardware: bool | None
     engine_ids: list[int]
-    hard_limits: dict
+    hard_limits: dict = Field(description="the tightest over the engines advertising the rig")
     lab_limits: dict
+    effective_limits: dict = Field(description="hard_limits tightened by lab_limits: the ceilings a run's "
+                                   "own limit overrides must stay under")
     updated_by: str | None = None
-    updated_at: datetime | None = None
+    updated_at: UtcTime | None = None
+    two_person: bool = False
 
 
 class RigsPublic(BaseModel):

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-from datetime import datetime
 from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from backend.schemas.common import Strict
+from backend.schemas.common import Strict, UtcTime
 
 RoleName = Literal["viewer", "operator", "admin"]
 Username = Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.@-]+$")
@@ -16,7 +15,7 @@ Username = Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.@-]+$")
 class TokenPublic(BaseModel):
     access_token: str
     token_type: str = "bearer"
-    expires_at: datetime | None
+    expires_at: UtcTime | None
     scopes: list[str]
 
 
@@ -34,6 +33,15 @@ class UserUpdate(Strict):
     is_active: bool | None = None
 
 
+class PasswordReset(Strict):
+    password: str = Field(min_length=8, max_length=200, description="the user's new password")
+
+
+class PasswordResetDone(BaseModel):
+    user_id: int
+    sessions_revoked: int = Field(description="the user's sign-in tokens revoked (automation tokens kept)")
+
+
 class UserPublic(BaseModel):
     model_config = ConfigDict(from_attributes=True)
     id: int
@@ -41,7 +49,7 @@ class UserPublic(BaseModel):
     full_name: str
     role: RoleName
     is_active: bool
-    created_at: datetime
+    created_at: UtcTime
 
 
 class UsersPublic(BaseModel):
@@ -57,6 +65,11 @@ class ApiTokenCreate(Strict):
 
 class EngineTokenCreate(Strict):
     name: str = Field(default="engine", max_length=200)
+    engine_name: str | None = Field(default=None, min_length=1, max_length=100,
+                                    description="bind the token to this engine name (it may register only "
+                                                "under it; an engine of that name registered with another "
+                                                "token is handed over and the old token revoked). Default: "
+                                                "bound to the name it first registers")
     expires_minutes: int | None = Field(default=None, gt=0, le=60 * 24 * 366 * 10)
 
 
@@ -67,9 +80,15 @@ class ApiTokenPublic(BaseModel):
     name: str
     user_id: int | None
     scopes: str
-    expires_at: datetime | None
+    expires_at: UtcTime | None
     revoked: bool
-    created_at: datetime
+    created_at: UtcTime
+    engine_name: str | None = None
+
+
+class ApiTokensPublic(BaseModel):
+    data: list[ApiTokenPublic]
+    count: int
 
 
 class ApiTokenCreated(ApiTokenPublic):
@@ -79,7 +98,7 @@ class ApiTokenCreated(ApiTokenPublic):
 class AuditPublic(BaseModel):
     model_config = ConfigDict(from_attributes=True)
     id: int
-    at: datetime
+    at: UtcTime
     actor: str
     user_id: int | None
     action: str

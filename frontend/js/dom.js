@@ -70,6 +70,13 @@ export function fmtTime(iso) {
   return Number.isNaN(d.getTime()) ? String(iso) : d.toLocaleString();
 }
 
+/** 1st, 2nd, 3rd, 4th, 11th, 12th, 13th, 21st, ... */
+export function ordinal(n) {
+  const k = Math.abs(n) % 100;
+  const suffix = k >= 11 && k <= 13 ? "th" : ["th", "st", "nd", "rd"][k % 10] || "th";
+  return `${n}${suffix}`;
+}
+
 export function fmtDuration(s) {
   if (s === null || s === undefined || !Number.isFinite(s)) return "—";
   s = Math.max(0, Math.round(s));
@@ -87,6 +94,15 @@ export function toast(msg, kind = "error") {
   toastTimer = setTimeout(() => {
     t.hidden = true;
   }, 6000);
+}
+
+/** Drop the error shown beside the field that holds ``input`` (it was edited). */
+export function clearFieldError(input) {
+  const wrap = input && input.closest ? input.closest(".field.invalid") : null;
+  if (!wrap) return;
+  wrap.classList.remove("invalid");
+  const span = wrap.querySelector(".field-error");
+  if (span) span.textContent = "";
 }
 
 /** Put each {"field": msg} beside its field inside `form` (matched by data-field); returns the rest. */

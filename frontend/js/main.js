@@ -1,8 +1,11 @@
-// Router and page shell: sign-in gate, header (user, role, connection state, e-stop), hash routes.
+// Router and page shell: sign-in gate, header (user, role, connection state, lab queue state and
+// its e-stop / pause / arm: queue.js), hash routes.
 
 import * as api from "./api.js";
 import { toast } from "./dom.js";
-import { onConnectionState } from "./ws.js";
+import { loadMeta } from "./meta.js";
+import { initQueueControls, startQueue, stopQueue } from "./queue.js";
+import { onConnectionState, startFollowing } from "./ws.js";
 
 const ROUTES = {
   login: () => import("./pages/login.js"),
@@ -12,6 +15,7 @@ const ROUTES = {
   runs: () => import("./pages/run.js"),
   compare: () => import("./pages/compare.js"),
   designer: () => import("./pages/designer.js"),
+  study: () => import("./pages/study.js"),
   admin: () => import("./pages/admin.js"),
 };
 
@@ -57,9 +61,12 @@ function renderHeader() {
   const u = session.user;
   document.getElementById("nav").hidden = !u;
   document.getElementById("session").hidden = !u;
-  if (!u) return;
+  if (!u) {
+    stopQueue();
+    return;
+  }
   document.getElementById("who").textContent = `${u.username} · ${u.role}`;
-  document.getElementById("estop").hidden = !session.hasRole("operator");
+  startQueue(session); // the queue state for everyone; e-stop, pause, arm for operators
   document.querySelectorAll("#nav [data-role]").forEach((a) => {
     a.hidden = !session.hasRole(a.dataset.role);
   });
@@ -92,37 +99,25 @@ async function route() {
       console.warn("page cleanup failed", e);
     }
   }
-  const root = document.getElementById("page");
-  root.replaceChildren();
-  root.dataset.page = r.name;
+  // each route renders into a view of its own: a page whose render was still awaiting when the
+  // user moved on appends into its detached view, not under the next page (seen: the dashboard
+  // left above the live page after a quick navigation)
+  const page = document.getElementById("page");
+  const root = document.createElement("div");
+  root.className = "view";
+  page.replaceChildren(root);
+  page.dataset.page = r.name;
   markNav(r.name);
   const mod = await loader();
   current = { mod, name: r.name };
   document.title = `${mod.title || r.name} — qftlab`;
   try {
+    if (session.user) await loadMeta();   // the core's facts the pages use (controllers, channels, ...)
     await mod.render(root, r, session);
   } catch (e) {
     if (e instanceof api.ApiError) {
       root.append(Object.assign(document.createElement("p"), { className: "error", textContent: e.message }));
     } else throw e;
-  }
-}
-
-async function estop() {
-  const btn = document.getElementById("estop");
-  btn.disabled = true;
-  try {
-    const running = api.listOf(await api.get("/runs", { state: "running", limit: 100 })).data;
-    if (!running.length) {
-      toast("No run is running — nothing to stop.", "info");
-      return;
-    }
-    await Promise.all(running.map((r) => api.post(`/runs/${r.id}/abort`, { reason: "e-stop (operator)" })));
-    toast(`Emergency stop sent to run${running.length > 1 ? "s" : ""} ${running.map((r) => `#${r.id}`).join(", ")}.`, "info");
-  } catch (e) {
-    toast(`Emergency stop failed: ${e.message}`);
-  } finally {
-    btn.disabled = false;
   }
 }
 
@@ -142,7 +137,7 @@ function init() {
     el.textContent = s;
     el.className = `conn conn-${s}`;
   });
-  document.getElementById("estop").addEventListener("click", estop);
+  initQueueControls();
   document.getElementById("logout").addEventListener("click", async () => {
     try {
       await api.post("/auth/logout", {});
@@ -156,6 +151,7 @@ function init() {
   });
   window.addEventListener("hashchange", route);
   route();
+  startFollowing();   // notices of runs scheduled here before a reload
 }
 
 init();

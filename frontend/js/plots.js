@@ -2,8 +2,35 @@
 // `Plotly` loaded by index.html from /vendor/plotly.min.js (no CDN, no build step).
 
 import { unitOf } from "./channels.js";
+import { COLORS, colorOf } from "./palette.js";
 
-export const CONFIG = { responsive: true, displaylogo: false, modeBarButtonsToRemove: ["lasso2d", "select2d"] };
+export { COLORS, colorOf };
+
+/** The file name of a figure: its title, or "qftlab-plot". */
+export function figureName(gd) {
+  const t = gd && gd.layout && gd.layout.title;
+  const text = String((t && (t.text ?? t)) || "").replace(/<[^>]*>/g, "");
+  return text.toLowerCase().replace(/[^a-z0-9]+/g, "-").replace(/^-+|-+$/g, "").slice(0, 60) || "qftlab-plot";
+}
+
+// a picture icon (Plotly's own "camera" is in the bundle, but the modules also load without Plotly)
+const ICON = { width: 24, height: 24, path: "M4 5h16a2 2 0 0 1 2 2v10a2 2 0 0 1-2 2H4a2 2 0 0 1-2-2V7a2 2 0 0 1 2-2zm0 2v8l4-4 3 3 4-5 5 6V7H4z" };
+
+function saveAs(format) {
+  return {
+    name: `Download as ${format.toUpperCase()}`, title: `Download plot as ${format.toUpperCase()}`,
+    icon: ICON, attr: `download-${format}`,
+    click: (gd) => Plotly.downloadImage(gd, { format, filename: figureName(gd), scale: format === "png" ? 2 : 1 }),
+  };
+}
+
+// Every plot's modebar offers the figure as SVG and as PNG (2x), named after its title.
+export const CONFIG = {
+  responsive: true, displaylogo: false,
+  modeBarButtonsToRemove: ["lasso2d", "select2d", "toImage"],
+  modeBarButtonsToAdd: [saveAs("svg"), saveAs("png")],
+  toImageButtonOptions: { format: "svg", filename: "qftlab-plot" },
+};
 
 // Channels shown in friendlier units than SI storage.
 const DISPLAY = {
@@ -21,7 +48,12 @@ const LABEL = {
 
 /** [factor, unit] used to display a channel. */
 export function display(name) {
-  return DISPLAY[name] || [1, unitOf(name) || ""];
+  return DISPLAY[name] || [1, unitText(unitOf(name) || "")];
+}
+
+/** One spelling of units on screen: the core's "m/s^2" shown as "m/s²". */
+export function unitText(unit) {
+  return String(unit).replace(/\^2\b/g, "²").replace(/\^3\b/g, "³");
 }
 
 export function label(name) {
@@ -33,22 +65,41 @@ export function axisTitle(text, name) {
   return unit && unit !== "1" ? `${text} [${unit}]` : text;
 }
 
-export const COLORS = ["#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#17becf", "#7f7f7f"];
-
 export function layout(title, xTitle, yTitle, extra = {}) {
-  return {
+  return narrow({
     title: { text: title, font: { size: 14 }, x: 0.01, xanchor: "left" },
     margin: { l: 64, r: 24, t: 34, b: 62 },
     xaxis: { title: { text: xTitle }, zeroline: false, automargin: true },
     yaxis: { title: { text: yTitle }, zeroline: true, automargin: true },
-    legend: { orientation: "h", y: -0.3, x: 0, yanchor: "top" },
+    // the legend sits at the bottom of the figure (container-relative), under the x-axis title,
+    // and pushes the margin (y: -0.3 of the plot area landed on the axis title in short or
+    // narrow plots, where the legend wraps to several lines)
+    legend: { orientation: "h", x: 0, xanchor: "left", y: 0, yref: "container", yanchor: "bottom" },
     hovermode: "closest",
     paper_bgcolor: "rgba(0,0,0,0)",
     plot_bgcolor: "#fff",
     font: { family: "system-ui, sans-serif", size: 11 },
     uirevision: "keep",
     ...extra,
-  };
+  });
+}
+
+const BOTTOM_LEGEND = { orientation: "h", x: 0, xanchor: "left", y: 0, yref: "container", yanchor: "bottom" };
+
+/**
+ * On a phone (≤ 700 px) a legend beside the plot (x > 1) has no room and Plotly lays it over the
+ * axes: it goes under the plot instead; the title gets a line below the mode bar (always shown
+ * on touch screens).
+ */
+function narrow(lay) {
+  if (typeof window === "undefined" || !window.matchMedia || !window.matchMedia("(max-width: 700px)").matches) return lay;
+  const out = { ...lay };
+  if (out.legend && out.legend.x > 1) out.legend = { ...BOTTOM_LEGEND };
+  if (out.title && out.title.text) {
+    out.title = { ...out.title, yref: "container", y: 1, yanchor: "top", pad: { t: 30 } };
+    out.margin = { ...(out.margin || {}), t: Math.max((out.margin || {}).t || 0, 64) };
+  }
+  return out;
 }
 
 export function plot(el, traces, lay) {

@@ -76,7 +76,10 @@ export class SignalPlots {
     const xName = p.x;
     const xTitle = p.xTitle || (xName === "t" ? "time [s]" : axisTitle(label(xName), xName));
     const extra = {};
-    if (p.y2Title) extra.yaxis2 = { title: { text: p.y2Title }, overlaying: "y", side: "right", zeroline: false, automargin: true };
+    // the right axis keeps ticks of its own (round numbers: 0 1 2 3 4 5 V), not ones synced to
+    // the left axis' grid (0 1.3 2.6 3.9 5.2), and draws no second grid over the first
+    if (p.y2Title) extra.yaxis2 = { title: { text: p.y2Title }, overlaying: "y", side: "right", zeroline: false, automargin: true,
+      tickmode: "auto", nticks: 6, showgrid: false };
     return layout(p.title, xTitle, p.yTitle, extra);
   }
 

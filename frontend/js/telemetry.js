@@ -1,4 +1,4 @@
-// Timing telemetry of a run (rt_engine/telemetry.py summary): compute-time and lateness
+// Timing telemetry of a run (rt_engine/core/telemetry.py summary): compute-time and lateness
 // histograms (log-spaced bins in µs), percentiles, missed deadlines, worst step.
 
 import { fmt, h } from "./dom.js";
@@ -42,8 +42,9 @@ export function drawTelemetry(div, textEl, tel) {
   if (!traces.length) return items.length > 0;
   div.hidden = false;
   plot(div, traces, layout("Loop timing histograms", "time per step [µs] (log scale)", "steps [count]", {
-    barmode: "overlay", xaxis: { type: "log", title: { text: "time per step [µs] (log scale)" } },
-    yaxis: { type: "log", title: { text: "steps [count] (log scale)" } },
+    // one label per decade (Plotly's default labels 2 and 5 between decades crowd the axis)
+    barmode: "overlay", xaxis: { type: "log", dtick: 1, exponentformat: "none", title: { text: "time per step [µs] (log scale)" } },
+    yaxis: { type: "log", dtick: 1, exponentformat: "none", title: { text: "steps [count] (log scale)" } },
     shapes: tel.ts_us ? [{ type: "line", x0: tel.ts_us, x1: tel.ts_us, yref: "paper", y0: 0, y1: 1, line: { color: "#b3261e", dash: "dash" } }] : [],
     annotations: tel.ts_us ? [{ x: Math.log10(tel.ts_us), y: 1, yref: "paper", text: `deadline Ts = ${fmt(tel.ts_us)} µs`, showarrow: false, xanchor: "left", font: { color: "#b3261e" } }] : [],
   }));

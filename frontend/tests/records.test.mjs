@@ -3,7 +3,7 @@ import assert from "node:assert/strict";
 import { readFileSync } from "node:fs";
 import { parseAT2, parseCSV, RecordParseError } from "../js/records.js";
 
-const dir = new URL("../../rt_engine/data/ground_motions/", import.meta.url);
+const dir = new URL("../../rt_engine/core/data/ground_motions/", import.meta.url);
 
 test("AT2 El Centro legacy: NPTS, DT and PGA as in the data README", () => {
   const r = parseAT2(readFileSync(new URL("IELC180_legacy.AT2", dir), "utf8"));

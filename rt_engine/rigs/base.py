@@ -21,7 +21,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from rt_engine.safety import Limits
+from rt_engine.core.safety import Limits
 
 __all__ = ["Rig", "RigSetup", "RigTrip", "RigError", "rig_classes", "make_rig", "parse_rig_list"]
 
@@ -34,7 +34,7 @@ class RigError(ValueError):
 
 
 class RigTrip(Exception):
-    """Raised by `Rig.step` when the rig trips the run (``code`` as in `rt_engine.safety.Trip`).
+    """Raised by `Rig.step` when the rig trips the run (``code`` as in `rt_engine.core.safety.Trip`).
     ``row_written``: the step's row was written before the trip and is kept as a sample."""
 
     def __init__(self, code: str, reason: str, row_written: bool = False):
@@ -49,7 +49,7 @@ class RigSetup:
     """What a rig gets before a run: the physics parameters, the ground acceleration at the loop
     step (one value per sample row, ``len(ag) == n_steps + 1``), and the effective limits."""
 
-    params: Any            # rt_engine.params.SimulationParams
+    params: Any            # rt_engine.core.params.SimulationParams
     ag: np.ndarray
     n_steps: int
     limits: Limits
@@ -60,7 +60,7 @@ class Rig(ABC):
     ``safe_stop`` (only on a trip) -> ``finish``; ``close`` when the engine exits.
 
     ``step`` runs in the paced loop thread: it must not allocate large objects, log, or block
-    longer than the step allows. It writes the full sample row (``rt_engine.channels`` order).
+    longer than the step allows. It writes the full sample row (``rt_engine.core.channels`` order).
     """
 
     kind: ClassVar[str] = "?"
@@ -70,6 +70,9 @@ class Rig(ABC):
         self.name = name
         self.limits = limits or Limits()
         self.rtt_ns = -1   # round trip of the last step (ns), -1 when not applicable
+        # time.monotonic_ns when the rig confirmed its safe state in the last safe_stop (a rig that
+        # answers, e.g. the network rig's first acknowledged HOLD); None: safe once safe_stop returns
+        self.safe_ns: int | None = None
 
     @classmethod
     def from_arg(cls, name: str, arg: str | None) -> Rig:

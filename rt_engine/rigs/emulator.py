@@ -1,5 +1,5 @@
 """The rig emulator: the rig side of the wire protocol (docs/rig-protocol.md) over UDP, with the
-same damper + actuator + compensator models as the virtual rig (``rt_engine.hybrid.Substructure``)
+same damper + actuator + compensator models as the virtual rig (``rt_engine.core.hybrid.Substructure``)
 and its own command watchdog.
 
 One session at a time. A command with ``FLAG_ARM`` opens a session (its ``t`` field carries the
@@ -13,13 +13,14 @@ A/D, extra transport delay) apply to every session, unless the engine sent a rev
 ``Setup`` message for the session it then arms: that session uses the engine's settings and its
 answers carry ``STATUS_SETUP`` (``accept_setup=False`` makes the emulator drop Setup messages, as
 a real rig or a revision-1.0 rig does). Both go through the same model as the virtual rig
-(``rt_engine.hybrid.Substructure``: the counter-based noise of step k depends on (seed, k) only,
+(``rt_engine.core.hybrid.Substructure``: the counter-based noise of step k depends on (seed, k) only,
 the A/D grid is ``2 range / 2^bits``, the delay is a ring of whole steps).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import gc
 import math
 import select
 import socket
@@ -27,7 +28,7 @@ import threading
 import time
 from collections.abc import Callable
 
-from rt_engine.params import ParamsError, Realism
+from rt_engine.core.params import ParamsError, Realism
 from rt_engine.rigs import protocol as P
 
 __all__ = ["RigEmulator", "default_physics", "realism_from_setup"]
@@ -35,9 +36,9 @@ __all__ = ["RigEmulator", "default_physics", "realism_from_setup"]
 
 def default_physics(dt: float, realism: Realism | None = None):
     """The emulator's physics for loop step ``dt``: a ``Substructure`` with default parameters and
-    the given sensor realism (the virtual rig's model, `rt_engine.hybrid`)."""
-    from rt_engine.hybrid import Substructure
-    from rt_engine.params import SimulationParams
+    the given sensor realism (the virtual rig's model, `rt_engine.core.hybrid`)."""
+    from rt_engine.core.hybrid import Substructure
+    from rt_engine.core.params import SimulationParams
 
     return Substructure(SimulationParams(dt=dt, realism=realism if realism is not None else Realism()))
 
@@ -263,6 +264,10 @@ class RigEmulator:
         """Serve until ``stop_event`` is set (checked at least every millisecond)."""
         if self.sock is None:
             self.bind()
+        # what was built so far (the physics, numba, the interpreter) is never scanned again: a
+        # cyclic collection stays short whenever it comes (per-packet objects die by refcount)
+        gc.collect()
+        gc.freeze()
         sock, mono, spin = self.sock, time.monotonic_ns, self.spin_ns
         while not self.stop_event.is_set():
             now = mono()

@@ -26,10 +26,10 @@ import time
 
 import numpy as np
 
-from rt_engine.channels import CHANNEL_INDEX
+from rt_engine.core.channels import CHANNEL_INDEX
+from rt_engine.core.safety import Limits
 from rt_engine.rigs import protocol as P
 from rt_engine.rigs.base import Rig, RigError, RigSetup, RigTrip
-from rt_engine.safety import Limits
 
 __all__ = ["NetworkRig", "parse_hostport", "REALISM_MODES"]
 
@@ -164,7 +164,7 @@ class NetworkRig(Rig):
                 return
 
     def prepare(self, setup: RigSetup) -> None:
-        from rt_engine.hybrid import PartitionedStepper
+        from rt_engine.core.hybrid import PartitionedStepper
 
         self.dt = float(setup.params.dt)
         self.ts_ns = int(round(self.dt * 1e9))
@@ -310,6 +310,9 @@ class NetworkRig(Rig):
             m = self._await(self.seq, time.monotonic_ns() + self.reply_ns)
             if m is not None:   # the rig took it: its status says so (hold, safe...)
                 self.last_status = m.status
+                if (flags & P.FLAG_HOLD and self.safe_ns is None
+                        and m.status & (P.STATUS_HOLD | P.STATUS_SAFE)):
+                    self.safe_ns = time.monotonic_ns()   # the rig says it holds: safe
 
     def resume_after_loop(self, last_row: np.ndarray, next_step: int) -> None:
         # the rig answers only higher sequence numbers; hold where the piston last was measured
@@ -318,6 +321,7 @@ class NetworkRig(Rig):
             self.meas = dataclasses.replace(self.meas, xp=float(last_row[_IXP]))
 
     def safe_stop(self, estop: bool = False) -> None:
+        self.safe_ns = None
         if self.sock is None:
             return
         self._send_flags(P.FLAG_HOLD | (P.FLAG_ESTOP if estop else 0), 3)

@@ -107,7 +107,7 @@ class Measurement:
 @dataclass(frozen=True, slots=True)
 class Setup:
     """Engine -> rig (revision 1.1, optional): the sensor realism of the session ``session`` that
-    the next arming command opens. Field meanings as in ``rt_engine.params.Realism``;
+    the next arming command opens. Field meanings as in ``rt_engine.core.params.Realism``;
     ``adc_bits = 0`` means an ideal A/D (no quantisation)."""
 
     session: int
@@ -189,7 +189,7 @@ def encode_setup(session: int, lvdt_noise_m: float = 0.0, loadcell_noise_n: floa
 
 
 def encode_realism_setup(session: int, realism) -> bytes:
-    """The Setup datagram forwarding a ``rt_engine.params.Realism`` (or any object with its fields)."""
+    """The Setup datagram forwarding a ``rt_engine.core.params.Realism`` (or any object with its fields)."""
     r = realism
     return encode_setup(session, r.lvdt_noise_m, r.loadcell_noise_n, r.lvdt_range_m, r.loadcell_range_n,
                         r.seed, r.adc_bits or 0, r.extra_delay_steps)

@@ -1,5 +1,5 @@
 """The virtual rig: the MR damper + actuator + compensator simulated in the engine through the
-core's single step function (``rt_engine.hybrid.Stepper``), so a paced run gives exactly the
+core's single step function (``rt_engine.core.hybrid.Stepper``), so a paced run gives exactly the
 numbers of ``qftlab simulate``. Realism settings (LVDT/load-cell noise, A/D, extra delay) are
 physics parameters of the run (``SimulationParams.realism``)."""
 
@@ -23,7 +23,7 @@ class VirtualRig(Rig):
         self.stepper = None
 
     def prepare(self, setup: RigSetup) -> None:
-        from rt_engine.hybrid import Stepper
+        from rt_engine.core.hybrid import Stepper
 
         warm = Stepper(setup.params, setup.ag[:3])   # load the compiled kernel before the loop
         warm.step(np.zeros_like(warm.initial_row))

@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
+import atexit
+import shutil
+import tempfile
+from pathlib import Path
+
 import numpy as np
 
 from backend.core.config import Settings
-from backend.core.db import make_engine
-from rt_engine.channels import CHANNEL_NAMES, N_CHANNELS
+from backend.core.db import make_engine, run_migrations
+from rt_engine.core.channels import CHANNEL_NAMES, N_CHANNELS
 
 
 def login(client, username="admin", password="admin-pass-123") -> str:
@@ -57,10 +62,38 @@ def make_test_settings(tmp_path) -> Settings:
                     ENGINE_HEARTBEAT_TIMEOUT=5.0)
 
 
+_TEMPLATE: list[Path] = []
+
+
+def migrated_sqlite_template() -> Path:
+    """A SQLite file the migrations brought to head once per test process.
+
+    Why: the schema is only ever made by the migrations (as in production), and running all of
+    them per test (SQLite's batch ALTERs copy tables) cost about a second each, a quarter of
+    the suite. A copy of this file is the same fresh database; the app's own upgrade then finds
+    it at head and does nothing. `tests/backend/core/test_migrations.py` still runs them from
+    an empty file."""
+    if not _TEMPLATE:
+        home = Path(tempfile.mkdtemp(prefix="qftlab-template-"))
+        atexit.register(shutil.rmtree, home, True)
+        settings = make_test_settings(home)
+        engine = make_engine(settings.database_url)
+        run_migrations(engine)
+        engine.dispose()   # the last connection closed: the WAL is checkpointed into the file
+        path = Path(settings.database_url.removeprefix("sqlite:///"))
+        assert not path.with_name(path.name + "-wal").exists(), "template left a WAL behind"
+        _TEMPLATE.append(path)
+    return _TEMPLATE[0]
+
+
 def sqlite_db(tmp_path):
-    """(settings, engine) on a fresh SQLite file; modules whose subject is not the data layer
-    override ``db`` with this (the data layer itself runs on both databases)."""
+    """(settings, engine) on a fresh SQLite file (a copy of the migrated template); modules whose
+    subject is not the data layer override ``db`` with this (the data layer itself runs on both
+    databases)."""
     settings = make_test_settings(tmp_path)
+    target = Path(settings.database_url.removeprefix("sqlite:///"))
+    target.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
+    shutil.copyfile(migrated_sqlite_template(), target)
     engine = make_engine(settings.database_url)
     yield settings, engine
     engine.dispose()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import atexit
 import secrets
 
 import pytest
@@ -9,7 +10,7 @@ import sqlalchemy as sa
 from bt_utils import auth, login, make_test_settings, sqlite_db
 from fastapi.testclient import TestClient
 
-from backend.core.db import make_engine
+from backend.core.db import make_engine, run_migrations
 from backend.main import create_app
 
 PG_URL = "postgresql+psycopg://postgres@127.0.0.1:5432/test"
@@ -41,15 +42,68 @@ def pg_schema():
         admin.dispose()
 
 
+PG_SCHEMA = "qft"            # the schema inside each test database
+_PG_TEMPLATE: list[str] = []
+
+
+def _pg_url(database: str) -> str:
+    return PG_URL.rsplit("/", 1)[0] + "/" + database
+
+
+def _drop_database(name: str) -> None:
+    admin = sa.create_engine(PG_URL, isolation_level="AUTOCOMMIT")
+    with admin.connect() as c:
+        c.execute(sa.text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
+    admin.dispose()
+
+
+def pg_template() -> str:
+    """A Postgres database the migrations brought to head once per test process (as the SQLite
+    template in bt_utils, and for the same reason: all migrations per test cost seconds on this
+    box); each test gets ``CREATE DATABASE ... TEMPLATE`` of it, a fresh copy in ~0.2 s."""
+    if not _PG_TEMPLATE:
+        name = f"qft_template_{secrets.token_hex(4)}"
+        admin = sa.create_engine(PG_URL, isolation_level="AUTOCOMMIT")
+        with admin.connect() as c:
+            c.execute(sa.text(f'CREATE DATABASE "{name}"'))
+        admin.dispose()
+        atexit.register(_drop_database, name)
+        plain = sa.create_engine(_pg_url(name), isolation_level="AUTOCOMMIT")
+        with plain.connect() as c:
+            c.execute(sa.text(f'CREATE SCHEMA "{PG_SCHEMA}"'))
+        plain.dispose()
+        engine = make_engine(_pg_url(name), schema=PG_SCHEMA)
+        run_migrations(engine)
+        engine.dispose()   # a template may have no session open while it is copied
+        _PG_TEMPLATE.append(name)
+    return _PG_TEMPLATE[0]
+
+
+@pytest.fixture
+def pg_database():
+    """A fresh Postgres database copied from the migrated template (dropped after): yields its URL."""
+    name = f"t_{secrets.token_hex(6)}"
+    template = pg_template()
+    admin = sa.create_engine(PG_URL, isolation_level="AUTOCOMMIT")
+    with admin.connect() as c:
+        c.execute(sa.text(f'CREATE DATABASE "{name}" TEMPLATE "{template}"'))
+    admin.dispose()
+    try:
+        yield _pg_url(name)
+    finally:
+        _drop_database(name)
+
+
 @pytest.fixture(params=["sqlite", pytest.param("postgres", marks=pytest.mark.postgres)])
 def db(request, tmp_path):
-    """(settings, engine) on SQLite or on a fresh Postgres schema."""
+    """(settings, engine) on SQLite or on a fresh Postgres database, each a copy of a database the
+    migrations made (the app's own upgrade at start-up then finds it at head)."""
     settings = make_test_settings(tmp_path)
     if request.param == "sqlite":
         yield from sqlite_db(tmp_path)
     else:
-        pg = request.getfixturevalue("pg_schema")
-        engine = make_engine(pg[0], schema=pg[1])
+        url = request.getfixturevalue("pg_database")
+        engine = make_engine(url, schema=PG_SCHEMA)
         yield settings, engine
         engine.dispose()
 

@@ -8,23 +8,18 @@ from __future__ import annotations
 import json
 import os
 import secrets
-import socket
 import subprocess
 import sys
-import threading
-import time
-from pathlib import Path
 
 import httpx
 import pytest
 import sqlalchemy as sa
+from support.procs import QFTLAB, Proc, free_port, stop_all
 
 from backend.core.db import make_engine
-from qftlab.proc import die_with_parent
 
 pytestmark = [pytest.mark.postgres, pytest.mark.slow, pytest.mark.timeout(300)]
 
-ROOT = Path(__file__).resolve().parents[2]
 ADMIN_PW = "race-admin-pass-123"
 N_RUNS = 60
 N_CLAIMERS = 4
@@ -55,64 +50,9 @@ with httpx.Client(base_url=url + "/api/v1/engine", headers={"Authorization": "Be
 """
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _spawn(args, env, **kw) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, *args], cwd=ROOT, env=env, text=True,
-                            preexec_fn=die_with_parent, **kw)
-
-
-def _stop(procs: list[subprocess.Popen]) -> None:
-    """Terminate (then kill) and reap each process."""
-    for p in procs:
-        if p.poll() is None:
-            p.terminate()
-    for p in procs:
-        try:
-            p.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait(timeout=10)
-
-
 def _leftovers(tag: str) -> list[str]:
     ps = subprocess.run(["ps", "-eo", "pid,ppid,args"], capture_output=True, text=True, check=True)
     return [line for line in ps.stdout.splitlines() if tag in line and "ps -eo" not in line]
-
-
-class _Lines:
-    """A process's stdout lines, drained by a thread (a full pipe never blocks the process)."""
-
-    def __init__(self, proc: subprocess.Popen):
-        self.proc, self.lines = proc, []
-        self.thread = threading.Thread(target=self._drain, daemon=True)
-        self.thread.start()
-
-    def _drain(self):
-        for line in self.proc.stdout:
-            self.lines.append(line)
-
-    def wait_for(self, pred, timeout: float, what: str) -> str:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            for line in list(self.lines):
-                if pred(line):
-                    return line
-            if not self.thread.is_alive() and self.proc.poll() is not None:
-                break
-            time.sleep(0.02)
-        raise AssertionError(f"no {what} within {timeout} s (exit {self.proc.poll()}); "
-                             f"output: {''.join(self.lines)[-2000:]}")
-
-    def close(self):
-        self.thread.join(timeout=10)    # (the process has exited: EOF)
-        for f in (self.proc.stdin, self.proc.stdout):
-            if f:
-                f.close()
 
 
 @pytest.fixture
@@ -121,20 +61,18 @@ def backend(pg_schema, tmp_path):
     ``tag`` is in the argv of every process the test starts, so ps finds any leaked one."""
     url, schema = pg_schema
     tag = f"qftlab-race-{secrets.token_hex(4)}"
-    port = _free_port()
+    port = free_port()
     env = {**os.environ, "QFTLAB_HOME": str(tmp_path / tag), "FIRST_ADMIN_PASSWORD": ADMIN_PW,
            "SCRYPT_N": "16", "PYTHONUNBUFFERED": "1", "ENGINE_START_TIMEOUT": "600",
            "ENGINE_HEARTBEAT_TIMEOUT": "600",
            "DATABASE_URL": f"{url}?options=-csearch_path%3D{schema}"}
-    proc = _spawn(["-m", "qftlab", "serve", "--no-engine", "--host", "127.0.0.1", "--port", str(port),
-                   "--home", str(tmp_path / tag)], env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-    out = _Lines(proc)
+    proc = Proc(QFTLAB + ["serve", "--no-engine", "--host", "127.0.0.1", "--port", str(port),
+                          "--home", str(tmp_path / tag)], env=env)
     try:
-        out.wait_for(lambda line: "qftlab serving on" in line, 120, "'qftlab serving on' from the backend")
+        proc.wait_line("qftlab serving on", 120)
         yield f"http://127.0.0.1:{port}", schema, tag, env
     finally:
-        _stop([proc])
-        out.close()
+        proc.stop()
     assert proc.returncode is not None
     assert not _leftovers(tag), _leftovers(tag)
 
@@ -159,23 +97,17 @@ def test_engine_processes_racing_over_http_claim_each_run_exactly_once(backend, 
         assert r.status_code == 201, r.text
         tokens.append(r.json()["token"])
 
-    claimers = [_spawn(["-c", CLAIMER, base, tok, f"racer-{k}-{tag}"], env, stdin=subprocess.PIPE,
-                       stdout=subprocess.PIPE) for k, tok in enumerate(tokens)]
-    outs = [_Lines(p) for p in claimers]
+    claimers = [Proc([sys.executable, "-c", CLAIMER, base, tok, f"racer-{k}-{tag}"], env=env, stdin=True,
+                     stderr_apart=True) for k, tok in enumerate(tokens)]
     try:
-        engine_ids = [json.loads(o.wait_for(lambda line: '"ready"' in line, 60, "claimer ready"))["ready"]
-                      for o in outs]
+        engine_ids = [json.loads(p.wait_line('"ready"', 60))["ready"] for p in claimers]
         assert len(set(engine_ids)) == N_CLAIMERS          # one engine (and token) per process
         for p in claimers:                                  # go: all at once
-            p.stdin.write("go\n")
-            p.stdin.flush()
-        results = [json.loads(o.wait_for(lambda line: '"claims"' in line, 180, "claimer result"))
-                   for o in outs]
-        assert [p.wait(timeout=30) for p in claimers] == [0] * N_CLAIMERS
+            p.write("go\n")
+        results = [json.loads(p.wait_line('"claims"', 180)) for p in claimers]
+        assert [p.wait(30) for p in claimers] == [0] * N_CLAIMERS
     finally:
-        _stop(claimers)
-        for o in outs:
-            o.close()
+        stop_all(claimers)
 
     claims = [rid for res in results for rid in res["claims"]]
     assert len(claims) == len(set(claims)), "a run was claimed twice"

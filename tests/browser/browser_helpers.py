@@ -3,28 +3,10 @@ another directory's conftest when several test directories run together)."""
 
 from __future__ import annotations
 
-import time
-from pathlib import Path
+from support.procs import ROOT
 
-import httpx
-
-ROOT = Path(__file__).resolve().parents[2]
 SHOTS = ROOT / "artifacts" / "screenshots"
 ADMIN_PW = "browser-admin-pass-1"
-
-
-def wait_for(cond, timeout: float, what: str, interval: float = 0.1):
-    end = time.monotonic() + timeout
-    last = None
-    while time.monotonic() < end:
-        try:
-            last = cond()
-            if last:
-                return last
-        except (httpx.HTTPError, OSError) as exc:
-            last = exc
-        time.sleep(interval)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what} (last: {last!r})")
 
 
 def sign_in(page, lab, password=ADMIN_PW):
@@ -62,3 +44,13 @@ def shot(page, name: str):
     # a full-page shot of a scrolled page draws the sticky header where it stuck, over the content
     page.evaluate("window.scrollTo(0, 0)")
     page.screenshot(path=str(SHOTS / f"{name}.png"), full_page=True)
+
+
+def queue_from_form(page) -> str:
+    """Press "Queue experiment", then confirm the summary it shows ("4 paced runs, 2 min 40 s,
+    virtual rig"); returns the summary."""
+    page.get_by_role("button", name="Queue experiment").click()
+    page.wait_for_selector("#queue-confirm-btn")
+    summary = page.inner_text("#queue-summary")
+    page.click("#queue-confirm-btn")
+    return summary

@@ -1,30 +1,21 @@
-"""Browser tests: the real backend + engine (+ rig emulator via `qftlab serve`) as processes, driven
-through Debian's Chromium with Playwright. Each session gets its own QFTLAB_HOME and free port."""
+"""Browser tests: the real service (`qftlab serve`: backend, engine, rig emulator) as processes,
+driven through Debian's Chromium with Playwright. Each session gets its own QFTLAB_HOME and free port."""
 
 from __future__ import annotations
 
 import os
 import re
-import socket
-import subprocess
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import httpx
 import pytest
-from browser_helpers import ADMIN_PW, wait_for
+from browser_helpers import ADMIN_PW
+from support.procs import QFTLAB, Proc, free_port, stop_all, wait_for
 
-ROOT = Path(__file__).resolve().parents[2]
 CHROMIUM = "/usr/bin/chromium"
 CHROME_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
                "--disable-component-update", "--disable-sync", "--no-first-run"]
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @dataclass
@@ -59,9 +50,8 @@ class Lab:
                         f"run {run_id} to reach {states}", interval=0.3)
 
 
-def _start(cmd, env, log):
-    return subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT,
-                            start_new_session=True)
+def _start(cmd, env, log) -> Proc:
+    return Proc(cmd, env=env, log=log, new_session=True)
 
 
 @pytest.fixture(scope="session")
@@ -77,46 +67,26 @@ def lab(tmp_path_factory):
            "ENGINE_HEARTBEAT_TIMEOUT": os.environ.get("ENGINE_HEARTBEAT_TIMEOUT", "30")}
     lab = Lab(base=f"http://127.0.0.1:{port}")
     log = open(home / "processes.log", "w")  # noqa: SIM115 - closed at teardown
-    qftlab = str(ROOT / ".venv" / "bin" / "qftlab")
-    serve = (ROOT / "backend" / "serve.py").exists()
     try:
-        if serve:
-            lab.procs.append(_start([qftlab, "serve", "--host", "127.0.0.1", "--port", str(port)], env, log))
-        else:  # backend alone, then one engine with an admin-issued engine token
-            cmd = [sys.executable, "-m", "uvicorn", "--factory", "backend.main:create_app",
-                   "--host", "127.0.0.1", "--port", str(port), "--log-level", "warning"]
-            lab.procs.append(_start(cmd, env, log))
-        wait_for(lambda: httpx.get(lab.api + "/health", timeout=2).status_code == 200, 60, "backend health")
+        # the whole service as `make run` starts it: backend, one engine, the rig emulator
+        lab.procs.append(_start(QFTLAB + ["serve", "--host", "127.0.0.1", "--port", str(port)], env, log))
+        wait_for(lambda: httpx.get(lab.api + "/health", timeout=2).status_code == 200, 180, "backend health")
         r = httpx.post(lab.api + "/auth/token", data={"username": "admin", "password": ADMIN_PW}, timeout=10)
         assert r.status_code == 200, r.text
         lab.token = r.json()["access_token"]
-        if not serve:
-            with lab.client() as c:
-                tok = c.post("/engines/tokens", json={"name": "browser-engine"}).json()["token"]
-            (home / "engine-token").write_text(tok)
-            cmd = [qftlab, "engine", "--backend", lab.base, "--token-file", str(home / "engine-token"),
-                   "--name", "browser-engine", "--work-dir", str(home / "engine")]
-            lab.procs.append(_start(cmd, env, log))
 
         def engine_online():
             with lab.client() as c:
                 r = c.get("/engines")
                 return r.status_code == 200 and any(e["state"] == "online" for e in r.json()["data"])
 
-        wait_for(engine_online, 60, "an online engine")
+        wait_for(engine_online, 240, "an online engine")   # its kernels load first: > 60 s at load 20
         # warm-up: the engine's first run loads (or compiles) its numba kernels; do it before the tests
         warm = lab.queue(duration=0.5)
         lab.wait_state(warm, ("completed", "failed", "aborted"), 300)
         yield lab
     finally:
-        for p in lab.procs:
-            if p.poll() is None:
-                p.terminate()
-        for p in lab.procs:
-            try:
-                p.wait(10)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        stop_all(lab.procs, timeout=10)
         log.close()
 
 

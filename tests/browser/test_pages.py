@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import pytest
-from browser_helpers import ADMIN_PW, open_schedule_on_the_emulator, shot, sign_in, wait_for
+from browser_helpers import ADMIN_PW, open_schedule_on_the_emulator, queue_from_form, shot, sign_in
+from support.procs import wait_for
 
-from rt_engine.channels import CHANNEL_NAMES, csv_header
+from rt_engine.core.channels import CHANNEL_NAMES, csv_header
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(480)]
 
@@ -55,6 +56,10 @@ def test_schedule_a_run_and_watch_the_live_plots_grow(page, lab):
     page.wait_for_selector("#who")
     page.goto(lab.base + "/#/schedule")
     page.wait_for_selector("#schedule-form")
+    # the form is filled as the page's requests come back (records, rigs, designs): once seen on a
+    # loaded box, the controller select read '' right after the form appeared
+    page.wait_for_function("() => document.querySelector('select[name=controller]')?.value === 'clipped-qft'",
+                           timeout=20_000)
     # defaults of the paper: El Centro, 0.4, clipped QFT, virtual rig
     assert page.input_value("select[name=record]") == "elcentro"
     assert page.input_value("input[name=scale]") == "0.4"
@@ -64,7 +69,7 @@ def test_schedule_a_run_and_watch_the_live_plots_grow(page, lab):
     page.select_option("select[name=mode]", "realtime")
     page.fill("input[name=duration]", "20")
     shot(page, "schedule")
-    page.get_by_role("button", name="Queue experiment").click()
+    queue_from_form(page)
     page.wait_for_url("**/#/live/*")
     run_id = int(page.url.rsplit("/", 1)[1])
     # the first run of a fresh engine may load/compile its kernels: wait on progress, generously
@@ -161,9 +166,9 @@ def test_designer_preset_then_pole_edit_moves_the_loop(page, lab):
     assert len(before["y"]) >= 1500
     # autoscaled: L0 at every design frequency, the templates and the bounds are inside the chart
     rng = page.evaluate("() => document.querySelector('#nichols')._fullLayout.yaxis.range")
-    marks = page.evaluate("() => document.querySelector('#nichols').data"
-                          ".filter(t => (t.name || '').startsWith('L0 at '))"
-                          ".map(t => [t.x[0], t.y[0], t.text[0]])")
+    marks = page.evaluate("() => { const t = document.querySelector('#nichols').data"
+                          ".find(t => t.meta === 'design');"
+                          " return t.x.map((x, i) => [x, t.y[i], t.text[i]]); }")
     assert len(marks) == 3 and all(rng[0] <= y <= rng[1] for _, y, _ in marks), (rng, marks)
     assert all(t.endswith("Hz") for _, _, t in marks)
     assert "null" not in page.inner_text("#verdict")
@@ -202,7 +207,7 @@ def test_schedule_shows_the_api_error_beside_the_field(page, lab):
     page.wait_for_selector("#schedule-form")
     page.fill("input[name=scale]", "-1")
     page.fill("input[name=dt]", "0.05")
-    page.get_by_role("button", name="Queue experiment").click()
+    queue_from_form(page)
     page.wait_for_selector(".field[data-field=scale] .field-error:not(:empty)")
     assert "greater than 0" in page.inner_text(".field[data-field=scale] .field-error")
     errs = page.evaluate("() => [...document.querySelectorAll('.field.invalid')].map(e => e.dataset.field)")
@@ -237,11 +242,7 @@ def test_admin_page_lists_users_rigs_and_audit(page, lab):
 def test_schedule_hardware_rig_shows_the_envelope_verdict(page, lab):
     open_schedule_on_the_emulator(page, lab)
     assert page.is_disabled("select[name=mode]")
-    page.wait_for_selector("#envelope-info, #envelope-verdict .banner", timeout=SLOW)
-    if page.locator("#envelope-predict").count():  # no check route: the prediction on the virtual rig
-        assert "stroke ≤ 12.7 mm" in page.inner_text("#envelope-info")
-        page.click("#envelope-predict")
-        page.wait_for_selector("#envelope-verdict .banner", timeout=SLOW)
+    page.wait_for_selector("#envelope-verdict .banner", timeout=SLOW)
     text = page.inner_text("#envelope-verdict")
-    assert "Envelope check passes" in text and "stroke" in text, text
+    assert "Envelope check passes" in text and "stroke ≤ 12.7 mm" in text, text
     shot(page, "schedule-envelope")

@@ -8,7 +8,7 @@ from __future__ import annotations
 import re
 
 import pytest
-from browser_helpers import open_schedule_on_the_emulator, shot
+from browser_helpers import open_schedule_on_the_emulator, queue_from_form, shot
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(480)]
 
@@ -47,7 +47,7 @@ def test_schedule_shows_the_envelope_check_and_a_refused_hardware_run(page, lab)
     shot(page, "schedule-check-ok")
 
     # a stroke limit far below the predicted stroke: the verdict turns, naming the limit
-    page.fill("input[name='limits.stroke_m']", "0.0001")
+    page.fill("input[name='limits.stroke_m']", "0.1")   # mm, as the verdict states it
     page.wait_for_selector("#envelope-verdict[data-ok=false] .banner", timeout=SLOW)
     text = page.inner_text("#envelope-verdict")
     assert "Envelope check fails" in text and "predicted stroke" in text, text
@@ -57,7 +57,7 @@ def test_schedule_shows_the_envelope_check_and_a_refused_hardware_run(page, lab)
     # queueing it anyway: refused beside the limits, nothing stored, no live page
     before = _runs(lab)
     page.allowed_status = {422}
-    page.get_by_role("button", name="Queue experiment").click()
+    queue_from_form(page)
     page.wait_for_selector("#limits-error:not(:empty)", timeout=SLOW)
     err = page.inner_text("#limits-error")
     assert "not queued" in err and "predicted stroke" in err, err
@@ -66,11 +66,11 @@ def test_schedule_shows_the_envelope_check_and_a_refused_hardware_run(page, lab)
     shot(page, "schedule-check-refused")
 
     # back within the limits: passes again, and queues
-    page.fill("input[name='limits.stroke_m']", "0.01")
+    page.fill("input[name='limits.stroke_m']", "10")
     page.wait_for_selector("#envelope-verdict[data-ok=true] .banner", timeout=SLOW)
     assert page.evaluate("() => document.querySelector('#limits-error').textContent") == ""
     page.uncheck("#watch-live")
-    page.get_by_role("button", name="Queue experiment").click()
+    queue_from_form(page)
     page.wait_for_selector("#schedule-result .banner.ok", timeout=SLOW)
     assert _runs(lab) == before + 1
 
@@ -85,7 +85,7 @@ def test_limit_fields_show_the_ceiling_the_rig_and_the_lab_set(page, lab):
             page.wait_for_function(f"() => document.querySelector(\"{stroke}\").placeholder !== ''",
                                    timeout=SLOW)
             # the lab's 5 mm under the RD-1005's 12.7 mm; force: the rig's own 3000 N
-            assert page.get_attribute(stroke, "placeholder") == "0.005"
+            assert page.get_attribute(stroke, "placeholder") == "5"   # mm, the field's unit
             assert page.get_attribute("input[name='limits.force_n']", "placeholder") == "3000"
         finally:
             assert c.delete("/rigs/emulator/limits").status_code == 204

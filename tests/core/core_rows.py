@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from rt_engine.channels import CHANNEL_INDEX, N_CHANNELS
+from rt_engine.core.channels import CHANNEL_INDEX, N_CHANNELS
 
 
 def make_rows(n: int = 2001, dt: float = 5e-4, **channels) -> np.ndarray:

@@ -6,7 +6,7 @@ import control
 import numpy as np
 import pytest
 
-from rt_engine.model.actuator import (
+from rt_engine.core.model.actuator import (
     BLOCK_NAMES,
     ActuatorError,
     ActuatorParams,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rt_engine.model.building import C_PRINTED, K_PRINTED, Building, BuildingError
+from rt_engine.core.model.building import C_PRINTED, K_PRINTED, Building, BuildingError
 
 
 @pytest.fixture

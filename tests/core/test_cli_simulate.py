@@ -15,10 +15,10 @@ import pytest
 from core_rows import make_rows
 
 from qftlab.cli import main
+from qftlab.commands.simulate import PAPER_TABLE2, write_csv
 from qftlab.plots import TRACE_NAMES, write_run_html
 from qftlab.progress import Progress
-from rt_engine.channels import CHANNEL_NAMES, N_CHANNELS, csv_header
-from rt_engine.cli_simulate import PAPER_TABLE2, write_csv
+from rt_engine.core.channels import CHANNEL_NAMES, N_CHANNELS, csv_header
 
 QFTLAB = Path(sys.executable).with_name("qftlab")
 SHORT = ["--duration", "3"]

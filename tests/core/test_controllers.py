@@ -8,9 +8,9 @@ import control
 import numpy as np
 import pytest
 
-from rt_engine.control import paper
-from rt_engine.control.controllers import ControllerError, ControllerTF, paper_controller
-from rt_engine.control.laws import LawError, LawParams, clipped_voltage, model_voltage
+from rt_engine.core.control import paper
+from rt_engine.core.control.controllers import ControllerError, ControllerTF, paper_controller
+from rt_engine.core.control.laws import LawError, LawParams, clipped_voltage, model_voltage
 
 
 def test_paper_controllers_are_eq39_and_eq50():

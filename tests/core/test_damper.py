@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rt_engine.model.damper import BoucWenParams, DamperError, drive_damper, z_bound
+from rt_engine.core.model.damper import BoucWenParams, DamperError, drive_damper, z_bound
 
 AMP, FREQ = 0.00254, 5.0          # the paper's Fig. 5 test: 5 Hz, 0.254 cm
 

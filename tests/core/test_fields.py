@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import pytest
 
-from rt_engine.control.laws import LawParams
-from rt_engine.model.actuator import ActuatorParams
-from rt_engine.model.damper import BoucWenParams
-from rt_engine.params import Realism
+from rt_engine.core.control.laws import LawParams
+from rt_engine.core.model.actuator import ActuatorParams
+from rt_engine.core.model.damper import BoucWenParams
+from rt_engine.core.params import Realism
 
 BLOCKS = [(LawParams, "law"), (Realism, "realism"), (BoucWenParams, "damper"), (ActuatorParams, "actuator")]
 

@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rt_engine.model.ground_motion import (
+from rt_engine.core.model.ground_motion import (
     BUILTIN_RECORDS,
     DATA_DIR,
     G,
@@ -22,7 +22,7 @@ from rt_engine.model.ground_motion import (
     parse_csv,
 )
 
-# rt_engine/data/ground_motions/README.md (computed from the files): NPTS, DT, PGA g, t(PGA) s
+# rt_engine/core/data/ground_motions/README.md (computed from the files): NPTS, DT, PGA g, t(PGA) s
 README_TABLE = {
     "IELC180_legacy.AT2": (4000, 0.01, 0.3129, 2.15),
     "RSN6_IMPVALL_ELC180.AT2": (5372, 0.01, 0.2808, 2.18),

@@ -6,11 +6,11 @@ import control
 import numpy as np
 import pytest
 
-from rt_engine.channels import CHANNEL_INDEX as CI
-from rt_engine.channels import N_CHANNELS
-from rt_engine.hybrid import PartitionedStepper, Stepper, StepperError, Substructure
-from rt_engine.indices import compute_indices
-from rt_engine.params import Realism, SimulationParams
+from rt_engine.core.channels import CHANNEL_INDEX as CI
+from rt_engine.core.channels import N_CHANNELS
+from rt_engine.core.hybrid import PartitionedStepper, Stepper, StepperError, Substructure
+from rt_engine.core.indices import compute_indices
+from rt_engine.core.params import Realism, SimulationParams
 
 DT = 5e-4
 

@@ -10,10 +10,10 @@ import math
 import numpy as np
 import pytest
 
-from rt_engine import hybrid as H
-from rt_engine.channels import CHANNEL_INDEX as CI
-from rt_engine.channels import N_CHANNELS
-from rt_engine.control.laws import (
+from rt_engine.core import hybrid as H
+from rt_engine.core.channels import CHANNEL_INDEX as CI
+from rt_engine.core.channels import N_CHANNELS
+from rt_engine.core.control.laws import (
     LAW_CLIPPED,
     LAW_CODES,
     LAW_MODEL,
@@ -21,9 +21,9 @@ from rt_engine.control.laws import (
     clipped_voltage,
     model_voltage,
 )
-from rt_engine.model.actuator import state_space_blocks
-from rt_engine.model.damper import bw_force, bw_zdot, filter_udot
-from rt_engine.params import Realism, SimulationParams
+from rt_engine.core.model.actuator import state_space_blocks
+from rt_engine.core.model.damper import bw_force, bw_zdot, filter_udot
+from rt_engine.core.params import Realism, SimulationParams
 
 DT = 5e-4
 REALISM = Realism(lvdt_noise_m=2e-6, loadcell_noise_n=3.0, adc_bits=16, extra_delay_steps=2, seed=7)

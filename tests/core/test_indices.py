@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from core_rows import make_rows
 
-from rt_engine.indices import (
+from rt_engine.core.indices import (
     BUILDING_WEIGHT_N,
     INDEX_KEYS,
     compute_indices,
@@ -132,7 +132,7 @@ def test_bad_shapes(bad):
 
 
 def test_j5_uses_the_params_building_weight(reference):
-    from rt_engine.params import SimulationParams
+    from rt_engine.core.params import SimulationParams
 
     run = make_rows(N, DT, F=sine(6000.0))
     p = SimulationParams(controller="passive-on")

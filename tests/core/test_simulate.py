@@ -8,10 +8,10 @@ import time
 import numpy as np
 import pytest
 
-from rt_engine.channels import N_CHANNELS
-from rt_engine.model.ground_motion import load_record
-from rt_engine.params import ParamsError, SimulationParams
-from rt_engine.simulate import SimulateError, clear_reference_cache, simulate
+from rt_engine.core.channels import N_CHANNELS
+from rt_engine.core.model.ground_motion import load_record
+from rt_engine.core.params import ParamsError, SimulationParams
+from rt_engine.core.simulate import SimulateError, clear_reference_cache, simulate
 
 RECORDS = ["elcentro", "lomaprieta", "northridge"]
 JS = ("J1", "J2", "J3", "J4", "J5", "J6")

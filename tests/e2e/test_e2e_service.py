@@ -13,7 +13,8 @@ import time
 
 import numpy as np
 import pytest
-from e2e_procs import ADMIN_PW, PY, Service, output, wait_for
+from e2e_procs import ADMIN_PW, Service
+from support.procs import QFTLAB, wait_for
 from websockets.sync.client import connect
 
 pytestmark = pytest.mark.slow
@@ -57,8 +58,8 @@ def test_queue_follow_download_and_match_simulate(service, tmp_path):
     kinds = [m["type"] for m in msgs]
     assert kinds[0] == "status" and kinds[-1] == "end"
     run = svc.run(run_id)
-    assert msgs[-1]["state"] == "completed", (run["state"], run["reason"], output(svc.engine)[-3000:],
-                                              output(svc.backend)[-3000:])
+    assert msgs[-1]["state"] == "completed", (run["state"], run["reason"], svc.engine.text()[-3000:],
+                                              svc.backend.text()[-3000:])
     samples = [m for m in msgs if m["type"] == "samples"]
     assert samples and all(m["decimation"] == 10 for m in samples)
     shown = sorted({m["start"] + i * m["decimation"] for m in samples for i in range(len(m["data"]))})
@@ -73,7 +74,7 @@ def test_queue_follow_download_and_match_simulate(service, tmp_path):
     sim_csv = tmp_path / "sim.csv"
     args = ["simulate", "--record", "elcentro", "--scale", "0.4", "--controller", "clipped-qft",
             "--dt", "5e-4", "--duration", "4", "--json", "--csv", str(sim_csv)]
-    out = subprocess.run(PY + args,
+    out = subprocess.run(QFTLAB + args,
                          capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert out.returncode == 0, out.stderr
     sim = json.loads(out.stdout)
@@ -108,9 +109,9 @@ def test_engine_killed_mid_run_is_failed_with_every_sample_kept(tmp_path):
         svc.start()
         run_id = _queue(svc, record="elcentro", controller="clipped-qft", duration=12.0, mode="realtime")
         wait_for(lambda: svc.run(run_id)["stored_until"] > 1000, 60,
-                 lambda: f"the run to stream samples: {svc.run(run_id)}\n{output(svc.engine)[-2000:]}")
+                 lambda: f"the run to stream samples: {svc.run(run_id)}\n{svc.engine.text()[-2000:]}")
         os.kill(svc.engine.pid, signal.SIGKILL)
-        svc.engine.wait(timeout=10)
+        svc.engine.wait(10)
         t_kill = time.monotonic()
         run = wait_for(lambda: (r := svc.run(run_id))["state"] != "running" and r, 60, "the run to fail")
         assert time.monotonic() - t_kill >= 8.0          # only after the heartbeat timeout (10 s)
@@ -144,7 +145,7 @@ def _backend_down(svc):
     svc.start_backend()
     run = wait_for(lambda: (r := svc.run(run_id))["state"] not in ("running", "queued") and r, 120,
                    "the run to finish")
-    assert run["state"] == "completed", (run["state"], run["reason"], output(svc.engine)[-2000:])
+    assert run["state"] == "completed", (run["state"], run["reason"], svc.engine.text()[-2000:])
     assert run["stored_until"] == run["n_steps"] + 1 == 20001
     _, data = _csv(svc, run_id)
     assert len(data) == 20001

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import httpx
 import pytest
-from e2e_procs import free_port, output, wait_for, wait_line
+from support.procs import QFTLAB, Proc, free_port, wait_for
 
 pytestmark = pytest.mark.slow
 
@@ -36,12 +36,10 @@ def test_serve_fresh_start_and_stop(tmp_path):
     env = {k: v for k, v in os.environ.items() if k not in ("QFTLAB_HOME", "DATABASE_URL",
                                                             "FIRST_ADMIN_PASSWORD")}
     env["PYTHONUNBUFFERED"] = "1"
-    proc = subprocess.Popen([sys.executable, "-m", "qftlab", "serve", "--port", str(port)], cwd=tmp_path,
-                            env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = Proc(QFTLAB + ["serve", "--port", str(port)], cwd=tmp_path, env=env)
     try:
-        wait_line(proc, "engine registered as", 120)
-        out = output(proc)
+        proc.wait_line("engine registered as", 120)
+        out = proc.text()
         m = re.search(r"created admin user 'admin' with password (\S+)", out)
         assert m, out
         assert "rig-emulator listening on" in out and (tmp_path / "var" / "qftlab.db").exists()
@@ -56,20 +54,18 @@ def test_serve_fresh_start_and_stop(tmp_path):
         http.close()
     finally:
         proc.send_signal(signal.SIGINT)
-        proc.wait(timeout=30)
+        proc.wait(30)
     wait_for(lambda: not _procs_mentioning(str(tmp_path / "var" / "engine-token")), 20,
              "the children to stop")
     # a second start reuses the database and the token: no new admin password
-    argv = [sys.executable, "-m", "qftlab", "serve", "--port", str(port), "--no-engine"]
-    proc = subprocess.Popen(argv, cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True)
+    proc = Proc(QFTLAB + ["serve", "--port", str(port), "--no-engine"], cwd=tmp_path, env=env)
     try:
-        wait_line(proc, "qftlab serving on", 120)
+        proc.wait_line("qftlab serving on", 120)
         time.sleep(0.2)
-        assert "created admin" not in output(proc)
+        assert "created admin" not in proc.text()
     finally:
         proc.terminate()
-        proc.wait(timeout=30)
+        proc.wait(30)
 
 
 def test_serve_bad_port_is_one_line_exit_2(tmp_path):

@@ -1,35 +1,30 @@
-"""Test helpers: free ports, the rig emulator and `qftlab engine` as real subprocesses, and a tiny
+"""Engine test helpers: the rig emulator and `qftlab engine` as real subprocesses, and a tiny
 stand-in for the backend's engine API (contract section 3) that can be taken down and up again."""
 
 from __future__ import annotations
 
 import json
 import os
-import signal
 import socket
-import subprocess
-import sys
 import threading
-import time
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from urllib.parse import parse_qs, urlparse
 
 import numpy as np
+from support.procs import QFTLAB, ROOT, Proc, free_port
 
-from qftlab.proc import die_with_parent
-from rt_engine.channels import N_CHANNELS
-
-ROOT = Path(__file__).resolve().parents[2]
-QFTLAB = [sys.executable, "-m", "qftlab"]
+from rt_engine.core.channels import N_CHANNELS
 
 
-def free_port(kind=socket.SOCK_DGRAM) -> int:
-    s = socket.socket(socket.AF_INET, kind)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
+def backend_job(run_id: int, duration: float, mode: str = "realtime") -> dict:
+    """A claim answer (contract section 3) for El Centro on the virtual rig."""
+    from rt_engine.core.model.ground_motion import load_record
+
+    rec = load_record("elcentro")
+    return {"run_id": run_id, "spec": {"record": "elcentro", "scale": 0.4, "duration": duration, "mode": mode,
+                                       "rig": "virtual"},
+            "record": {"name": rec.name, "dt": rec.dt, "accel_g": rec.accel_g.tolist()}}
 
 
 def _env():
@@ -38,52 +33,23 @@ def _env():
     return env
 
 
-def wait_line(proc: subprocess.Popen, needle: str, timeout: float = 60.0) -> str:
-    """Read proc's stdout until a line containing ``needle``; fail on timeout/exit."""
-    t_end = time.monotonic() + timeout
-    lines = []
-    while time.monotonic() < t_end:
-        line = proc.stdout.readline()
-        if not line:
-            if proc.poll() is not None:
-                raise AssertionError(f"process exited {proc.returncode} before {needle!r}: {lines}")
-            continue
-        lines.append(line)
-        if needle in line:
-            return line
-    raise AssertionError(f"no {needle!r} within {timeout} s: {lines}")
-
-
 def start_emulator(port: int, watchdog_ms: float = 10.0, rt_priority: int | None = None,
-                   spin_us: float = 0.0) -> subprocess.Popen:
-    """`qftlab rig-emulator` as a subprocess, returned once it printed its ready line."""
+                   spin_us: float = 0.0) -> Proc:
+    """`qftlab rig-emulator` as a subprocess (its counters go to ``err_lines``), returned once it
+    printed its ready line."""
     extra = [] if rt_priority is None else ["--rt-priority", str(rt_priority)]
     if spin_us:
         extra += ["--spin-us", str(spin_us)]
     args = ["rig-emulator", "--port", str(port), "--watchdog-ms", str(watchdog_ms), *extra]
-    proc = subprocess.Popen(QFTLAB + args,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(), cwd=ROOT,
-                            preexec_fn=die_with_parent)
-    wait_line(proc, f"listening on 127.0.0.1:{port}")
+    proc = Proc(QFTLAB + args, env=_env(), stderr_apart=True)
+    proc.wait_line(f"listening on 127.0.0.1:{port}", 60)
     return proc
 
 
-def start_engine(args: list[str], cwd: Path | None = None) -> subprocess.Popen:
-    """`qftlab engine ARGS` as a subprocess (stdout piped, text). For backend mode, follow with
-    ``wait_line(proc, "engine registered as")``. Used by the end-to-end tests with the real backend."""
-    return subprocess.Popen(QFTLAB + ["engine", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=_env(), cwd=cwd or ROOT, preexec_fn=die_with_parent)
-
-
-def stop_process(proc: subprocess.Popen, timeout: float = 10.0) -> int:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(timeout)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-    return proc.returncode
+def start_engine(args: list[str], cwd: Path | None = None) -> Proc:
+    """`qftlab engine ARGS` as a subprocess (stderr apart, in ``err_lines``). For backend mode,
+    follow with ``proc.wait_line("engine registered as", 60)``."""
+    return Proc(QFTLAB + ["engine", *args], env=_env(), cwd=cwd or ROOT, stderr_apart=True)
 
 
 class FakeBackend:

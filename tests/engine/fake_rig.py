@@ -42,7 +42,11 @@ def main() -> int:
             elif k == NAN:
                 s.sendto(P.encode_measurement(c.session, k, status, float("nan"), 1.0), addr)
             elif k == REPLAY:
-                s.sendto(replies[k - 1], addr)
+                # the replies of the last 10 steps again: one the engine took is a replay; only one
+                # (k - 1) was flaky, since on a loaded box that step's reply can miss its window
+                # (then it counts as out of order, not replayed: CI saw replayed == 0)
+                for j in range(1, 11):
+                    s.sendto(replies[k - j], addr)
             elif k == LATE_STEP + 1:
                 s.sendto(replies[LATE_STEP], addr)   # the missed step's reply, too late
             elif k == STALE:

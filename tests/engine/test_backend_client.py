@@ -10,20 +10,12 @@ import time
 
 import numpy as np
 import pytest
-from engine_helpers import start_engine, stop_process, wait_line
+from engine_helpers import backend_job, start_engine
 
-from rt_engine.engine import RunExecutor, predict, prepare_run
-from rt_engine.engine_cli import execute_job
-from rt_engine.engine_client import BackendClient, BackendError, BackendUnavailable
-from rt_engine.model.ground_motion import load_record
+from rt_engine.engine.backend_client import BackendClient, BackendError, BackendUnavailable
+from rt_engine.engine.executor import RunExecutor, predict, prepare_run
+from rt_engine.engine.worker import execute_job
 from rt_engine.rigs.virtual import VirtualRig
-
-
-def _job(run_id, duration, mode="realtime"):
-    rec = load_record("elcentro")
-    return {"run_id": run_id, "spec": {"record": "elcentro", "scale": 0.4, "duration": duration, "mode": mode,
-                                       "rig": "virtual"},
-            "record": {"name": rec.name, "dt": rec.dt, "accel_g": rec.accel_g.tolist()}}
 
 
 def _expected(job):
@@ -34,7 +26,7 @@ def _expected(job):
 
 def test_backend_down_for_seconds_mid_run_loses_no_sample(fake_backend, tmp_path):
     fb = fake_backend
-    job = _job(1, 4.0)
+    job = backend_job(1, 4.0)
     client = BackendClient(fb.url, "tok", timeout_s=1.0)
     outage = {}
 
@@ -50,7 +42,7 @@ def test_backend_down_for_seconds_mid_run_loses_no_sample(fake_backend, tmp_path
 
     th = threading.Thread(target=outage_thread)
     th.start()
-    payload = execute_job(client, 7, job, {"virtual": VirtualRig()}, tmp_path)
+    payload = execute_job(client, 7, job, {"virtual": VirtualRig()}, tmp_path).payload
     th.join()
     assert "down" in outage and "up" in outage
     assert payload["state"] == "completed", payload["reason"]
@@ -64,7 +56,7 @@ def test_backend_down_for_seconds_mid_run_loses_no_sample(fake_backend, tmp_path
 
 def test_abort_answer_trips_the_run_and_keeps_every_sample(fake_backend, tmp_path):
     fb = fake_backend
-    job = _job(2, 6.0)
+    job = backend_job(2, 6.0)
     client = BackendClient(fb.url, "tok")
 
     def abort_later():
@@ -74,11 +66,22 @@ def test_abort_answer_trips_the_run_and_keeps_every_sample(fake_backend, tmp_pat
         fb.abort_reason = "e-stop by user"
 
     threading.Thread(target=abort_later).start()
-    payload = execute_job(client, 7, job, {"virtual": VirtualRig()}, tmp_path)
+    payload = execute_job(client, 7, job, {"virtual": VirtualRig()}, tmp_path).payload
     assert payload["state"] == "aborted" and "e-stop by user" in payload["reason"]
     k = payload["trip_step"]
     assert 2000 < k < 12000 and payload["n_samples"] == k + 1
     np.testing.assert_array_equal(fb.rows(), _expected(job)[: k + 1])
+
+
+def test_a_refused_spec_is_reported_failed_with_its_cause(fake_backend, tmp_path):
+    """The backend learns why from ``fail_cause``, the person from the reason."""
+    fb = fake_backend
+    job = backend_job(4, 1.0)
+    job["spec"]["rig"] = "shake-table"           # not a rig this engine drives
+    res = execute_job(BackendClient(fb.url, "tok"), 7, job, {"virtual": VirtualRig()}, tmp_path)
+    assert res.refused and res.delivered
+    assert fb.finished[4]["state"] == "failed" and fb.finished[4]["fail_cause"] == "engine_refused"
+    assert fb.finished[4]["reason"].startswith("refused: rig:")
 
 
 def test_client_errors_are_named(fake_backend):
@@ -96,21 +99,21 @@ def test_client_errors_are_named(fake_backend):
 
 def test_engine_process_serves_the_backend_and_stops_on_sigterm(fake_backend, tmp_path):
     fb = fake_backend
-    fb.jobs.append(_job(3, 1.5))
+    fb.jobs.append(backend_job(3, 1.5))
     token = tmp_path / "token"
     token.write_text("tok\n")
     proc = start_engine(["--backend", fb.url, "--token-file", str(token), "--rig", "virtual",
                          "--work-dir", str(tmp_path / "work"), "--poll-s", "0.1"])
     try:
-        assert "engine registered as 7" in wait_line(proc, "engine registered as")
-        line = wait_line(proc, "run 3", timeout=60)
+        assert "engine registered as 7" in proc.wait_line("engine registered as", 60)
+        line = proc.wait_line("run 3", 60)
         assert "completed" in line
         assert fb.finished[3]["state"] == "completed" and fb.finished[3]["n_samples"] == 3001
-        np.testing.assert_array_equal(fb.rows(), _expected(_job(3, 1.5)))
+        np.testing.assert_array_equal(fb.rows(), _expected(backend_job(3, 1.5)))
         assert fb.started[3]["channels"][0] == "t"
         assert json.dumps(fb.finished[3]["telemetry"])   # JSON all the way
     finally:
-        rc = stop_process(proc)
+        rc = proc.stop()
     assert rc == 0
 
 
@@ -120,7 +123,8 @@ def test_engine_backend_mode_bad_arguments_exit_2(tmp_path):
                        [["--backend", url, "--token-file", str(tmp_path / "none")], "--token-file"],
                        [["--backend", url, "--token-file", __file__, "--rig", "warp"], "warp"]):
         proc = start_engine(args)
-        out, err = proc.communicate(timeout=60)
+        proc.wait(60)
+        err = proc.err_text()
         assert proc.returncode == 2 and len(err.strip().splitlines()) == 1 and word in err, err
 
 
@@ -128,7 +132,7 @@ def test_engine_process_runs_a_job_on_the_emulator(fake_backend, emulator, tmp_p
     """As `qftlab serve` wires it: --rig virtual,emulator=network:127.0.0.1:PORT."""
     fb = fake_backend
     _, port = emulator(watchdog_ms=1000)
-    job = _job(4, 1.0)
+    job = backend_job(4, 1.0)
     job["spec"]["rig"] = "emulator"
     fb.jobs.append(job)
     token = tmp_path / "token"
@@ -137,10 +141,10 @@ def test_engine_process_runs_a_job_on_the_emulator(fake_backend, emulator, tmp_p
                          "--rig", f"virtual,emulator=network:127.0.0.1:{port}+timeout_steps=400",
                          "--work-dir", str(tmp_path / "work")])
     try:
-        wait_line(proc, "engine registered as")
-        assert "completed" in wait_line(proc, "run 4", timeout=60)
+        proc.wait_line("engine registered as", 60)
+        assert "completed" in proc.wait_line("run 4", 60)
     finally:
-        assert stop_process(proc) == 0
+        assert proc.stop() == 0
     fin = fb.finished[4]
     assert fin["n_samples"] == 2001 and len(fb.rows()) == 2001
     assert fin["telemetry"]["rig_kind"] == "network" and fin["telemetry"]["counters"]["sent"] == 2000
@@ -167,7 +171,7 @@ class _StubUploader:
 def test_upload_follows_the_backends_stored_until(tmp_path):
     import os
 
-    job = _job(5, 3.0)
+    job = backend_job(5, 3.0)
     sig = _expected(job)
     prep = prepare_run(job["spec"], VirtualRig())
     stub = _StubUploader()

@@ -17,18 +17,18 @@ import subprocess
 
 import numpy as np
 import pytest
-from engine_helpers import QFTLAB, ROOT, free_port, stop_process, wait_line
+from support.procs import QFTLAB, ROOT, Proc, free_port
 
 from qftlab.cli import main
-from rt_engine.channels import CHANNEL_INDEX, N_CHANNELS
-from rt_engine.engine import RtOptions, RunExecutor, RunState, prepare_run
-from rt_engine.hybrid import PartitionedStepper, Stepper
-from rt_engine.model.ground_motion import load_record
-from rt_engine.params import Realism, SimulationParams
+from rt_engine.core.channels import CHANNEL_INDEX, N_CHANNELS
+from rt_engine.core.hybrid import PartitionedStepper, Stepper
+from rt_engine.core.model.ground_motion import load_record
+from rt_engine.core.params import Realism, SimulationParams
+from rt_engine.core.safety import Limits
+from rt_engine.engine.executor import RtOptions, RunExecutor, RunState, prepare_run
 from rt_engine.rigs import protocol as P
 from rt_engine.rigs.base import RigError, RigSetup
 from rt_engine.rigs.network import NetworkRig
-from rt_engine.safety import Limits
 
 DT = 5e-4
 N = 6000                                   # 3 s at 2 kHz
@@ -48,16 +48,16 @@ def rig_emulator():
     procs = []
 
     def _start(*args: str) -> int:
-        port = free_port()
-        cmd = QFTLAB + ["rig-emulator", "--port", str(port), "--watchdog-ms", "5000", *args]
-        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+        port = free_port(socket.SOCK_DGRAM)
+        proc = Proc(QFTLAB + ["rig-emulator", "--port", str(port), "--watchdog-ms", "5000", *args],
+                    stderr_apart=True)
         procs.append(proc)
-        wait_line(proc, f"listening on 127.0.0.1:{port}")
+        proc.wait_line(f"listening on 127.0.0.1:{port}", 60)
         return port
 
     yield _start
     for p in procs:
-        stop_process(p)
+        p.stop()
 
 
 class Lockstep:

@@ -6,14 +6,15 @@ import json
 import signal
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
-from engine_helpers import ROOT
+from support.procs import QFTLAB, ROOT, Proc, wait_for
 
 from qftlab.cli import main
-from rt_engine.engine import predict, prepare_run
+from rt_engine.core.channels import N_CHANNELS
+from rt_engine.engine.executor import predict, prepare_run
+from rt_engine.engine.spill_resume import SPILL
 from rt_engine.rigs.virtual import VirtualRig
 
 
@@ -85,20 +86,24 @@ def test_a_signal_to_the_engine_e_stops_its_loop_process_and_keeps_the_samples(t
     spec = {"record": "elcentro", "duration": 30.0, "mode": "realtime"}
     (tmp_path / "s.json").write_text(json.dumps(spec))
     out = tmp_path / "o"
-    proc = subprocess.Popen([sys.executable, "-m", "qftlab", "engine", "--run", str(tmp_path / "s.json"),
-                             "--out", str(out), "--no-csv"], cwd=ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    proc = Proc(QFTLAB + ["engine", "--run", str(tmp_path / "s.json"), "--out", str(out), "--no-csv"],
+                stderr_apart=True)
     try:
-        time.sleep(4.0)   # past start-up (imports, the uncontrolled reference) into the run
-        assert proc.poll() is None, proc.communicate()
+        # into the run: its spill file holds rows (the signal handler is set before it is created);
+        # a fixed sleep of 4 s was not past start-up on this box under load
+        spill = out / SPILL
+
+        def ended_or_under_way():
+            return proc.poll() is not None or (spill.exists() and spill.stat().st_size > 8000 * N_CHANNELS)
+
+        wait_for(ended_or_under_way, 120, "the run's spill file to hold 1000 rows")
+        assert proc.poll() is None, (proc.text(), proc.err_text())
         proc.send_signal(sig)
-        stdout, stderr = proc.communicate(timeout=60)
+        proc.wait(60)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    assert proc.returncode == 1, stderr
-    summary = json.loads(stdout.strip().splitlines()[-1])
+        proc.stop()
+    assert proc.returncode == 1, proc.err_text()
+    summary = json.loads(proc.text().strip().splitlines()[-1])
     assert summary["state"] == "aborted" and words in summary["reason"]
     n = summary["n_samples"]
     assert 1 < n < 60001   # stopped mid-run

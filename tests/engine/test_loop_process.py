@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import os
 import signal
-import subprocess
 import sys
 import textwrap
 import threading
@@ -14,8 +13,9 @@ import time
 
 import numpy as np
 import pytest
+from support.procs import Proc
 
-from rt_engine.engine import RtOptions, RunExecutor, RunState, prepare_run
+from rt_engine.engine.executor import RtOptions, RunExecutor, RunState, prepare_run
 from rt_engine.rigs.virtual import VirtualRig
 
 SPEC = {"record": "elcentro", "duration": 1.0, "mode": "realtime"}
@@ -82,6 +82,7 @@ def test_a_dying_loop_process_fails_the_run_keeps_its_samples_and_makes_the_rig_
     res = RunExecutor(prep, rig, tmp_path, step_hook=hook, write_csv=False).run()
     assert res.state is RunState.FAILED
     assert "loop process died (killed by signal 9" in res.reason
+    assert res.fail_cause == res.finish_payload()["fail_cause"] == "loop_died"   # told to the backend
     assert res.n_samples == 501   # rows 0..500 were published before the kill
     assert np.isfinite(res.signals).all()
     assert rig.safe_stops == 1
@@ -91,7 +92,7 @@ def test_the_loop_process_dies_with_the_engine(tmp_path):
     pidfile = tmp_path / "loop.pid"
     script = textwrap.dedent(f"""
         import os
-        from rt_engine.engine import RunExecutor, prepare_run
+        from rt_engine.engine.executor import RunExecutor, prepare_run
         from rt_engine.rigs.virtual import VirtualRig
         rig = VirtualRig()
         prep = prepare_run({dict(SPEC, duration=30.0)!r}, rig)
@@ -100,7 +101,7 @@ def test_the_loop_process_dies_with_the_engine(tmp_path):
                 open({str(pidfile)!r}, "w").write(str(os.getpid()))
         RunExecutor(prep, rig, {str(tmp_path / "run")!r}, step_hook=hook, write_csv=False).run()
     """)
-    engine = subprocess.Popen([sys.executable, "-c", script])
+    engine = Proc([sys.executable, "-c", script])
     try:
         t_end = time.monotonic() + 60
         while not pidfile.exists() or not pidfile.read_text():
@@ -109,16 +110,14 @@ def test_the_loop_process_dies_with_the_engine(tmp_path):
             time.sleep(0.05)
         loop_pid = int(pidfile.read_text())
         assert loop_pid != engine.pid
-        engine.kill()
+        os.kill(engine.pid, signal.SIGKILL)
         engine.wait(10)
         t_end = time.monotonic() + 5
         while _alive(loop_pid) and time.monotonic() < t_end:
             time.sleep(0.02)
         assert not _alive(loop_pid), "the loop process outlived its engine"
     finally:
-        if engine.poll() is None:
-            engine.kill()
-            engine.wait(5)
+        engine.stop()
 
 
 def _alive(pid: int) -> bool:
@@ -137,9 +136,9 @@ def test_isolation_is_checked():
 def test_a_dying_loop_process_leaves_a_network_rig_holding_not_waiting_for_its_watchdog(emulator, tmp_path):
     """The engine's copy of the network rig never saw the loop's sequence numbers; it must catch up
     so the rig takes its hold and end commands at once (the rig's watchdog is only the backstop)."""
+    from rt_engine.core.safety import Limits
     from rt_engine.rigs import protocol as P
     from rt_engine.rigs.network import NetworkRig
-    from rt_engine.safety import Limits
 
     _, port = emulator(watchdog_ms=5000, rt_priority=50)   # a watchdog far too slow to be what holds it
     rig = NetworkRig("net1", "127.0.0.1", port, limits=Limits(timeout_steps=4000))

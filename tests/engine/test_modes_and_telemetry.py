@@ -8,11 +8,11 @@ import json
 import numpy as np
 import pytest
 
-from rt_engine.engine import RunExecutor, RunState, predict, prepare_run
+from rt_engine.core.telemetry import StepTelemetry, summarise
+from rt_engine.engine.executor import RunExecutor, RunState, predict, prepare_run
 from rt_engine.rigs.base import RigError, make_rig, parse_rig_list, rig_classes
 from rt_engine.rigs.network import NetworkRig
 from rt_engine.rigs.virtual import VirtualRig
-from rt_engine.telemetry import StepTelemetry, summarise
 
 SPEC = {"record": "elcentro", "duration": 3.0, "controller": "clipped-qft"}
 
@@ -113,7 +113,7 @@ def test_bad_rig_arguments(text, msg):
 
 
 def test_engine_runs_equal_qftlab_simulate(runs):
-    from rt_engine.simulate import simulate
+    from rt_engine.core.simulate import simulate
 
     prep, fast = runs["fast"]
     sim = simulate(prep.record, prep.params, duration=SPEC["duration"])

@@ -14,13 +14,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from engine_helpers import ROOT, stop_process, wait_line
+from support.procs import ROOT, Proc
 
-from rt_engine.engine import RtOptions, RunExecutor, RunState, predict, prepare_run
-from rt_engine.indices import compute_indices
+from rt_engine.core.indices import compute_indices
+from rt_engine.core.safety import Limits
+from rt_engine.engine.executor import RtOptions, RunExecutor, RunState, predict, prepare_run
 from rt_engine.rigs import protocol as P
 from rt_engine.rigs.network import NetworkRig
-from rt_engine.safety import Limits
 
 SPEC = {"record": "elcentro", "duration": 3.0, "mode": "realtime"}
 # Stated tolerance of the hybrid (partitioned, over UDP) run against the coupled virtual rig: the
@@ -77,11 +77,10 @@ def test_kill_9_of_the_emulator_trips_a_timeout_within_10_ms(emulator, tmp_path)
 
 @pytest.fixture
 def fake_rig():
-    proc = subprocess.Popen([sys.executable, str(Path(__file__).with_name("fake_rig.py"))], cwd=ROOT,
-                            stdout=subprocess.PIPE, text=True)
-    line = wait_line(proc, "fake-rig listening")
+    proc = Proc([sys.executable, str(Path(__file__).with_name("fake_rig.py"))])
+    line = proc.wait_line("fake-rig listening", 60)
     yield int(line.rsplit(":", 1)[1])
-    stop_process(proc)
+    proc.stop()
 
 
 def test_bad_datagrams_are_counted_ignored_and_the_silence_trips(fake_rig, tmp_path):
@@ -137,8 +136,8 @@ def test_emulator_watchdog_estop_and_bad_packets(emulator):
     m = _exchange(s, P.encode_command(12, 1, P.FLAG_ESTOP, 0.0, 1e-3, 5.0))
     assert m.status & P.STATUS_SAFE and m.status & P.STATUS_ESTOP
     s.close()
-    assert stop_process(proc) == 0
-    err = proc.stderr.read()
+    assert proc.stop() == 0
+    err = proc.err_text()
     assert "bad=1" in err and "watchdog_trips=1" in err and "estops=1" in err
 
 
@@ -146,3 +145,26 @@ def test_emulator_cli_bad_port_exits_2_with_one_line():
     r = subprocess.run([sys.executable, "-m", "qftlab", "rig-emulator", "--port", "70000"], cwd=ROOT,
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "port" in r.stderr
+
+
+def test_estop_on_the_emulator_holds_the_rig_and_records_its_confirmation(emulator, tmp_path):
+    """An e-stop during a realtime run on the emulator: the loop trips at the next step, the rig
+    is sent HOLD+ESTOP and confirms it (its answer's status); the telemetry has when the loop saw
+    the e-stop and when the rig confirmed the safe state (bound generous: a loaded shared VM)."""
+    _, port = emulator(watchdog_ms=2000, rt_priority=50)
+    rig = NetworkRig("net1", "127.0.0.1", port, limits=Limits(timeout_steps=4000))
+    prep = prepare_run(dict(SPEC, duration=1.0), rig)
+    ex = None
+
+    def hook(k):
+        if k == 300:
+            ex.request_estop("e-stop by test", source="test")
+
+    ex = RunExecutor(prep, rig, tmp_path, step_hook=hook, write_csv=False)
+    res = ex.run()
+    rig.close()
+    assert res.state is RunState.ABORTED and res.trip.code == "estop" and res.trip.step == 300
+    est = res.telemetry["estop"]
+    assert est["seen_step"] == 301 and est["seen_mono_ns"] >= est["seen_deadline_mono_ns"]
+    assert 0 <= est["seen_to_safe_steps"] < 20, est       # HOLD answered: well under a step, unloaded
+    assert {"safe", "estop"} <= set(res.telemetry["counters"]["last_status"])

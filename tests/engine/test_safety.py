@@ -8,12 +8,12 @@ import math
 import numpy as np
 import pytest
 
-from rt_engine.channels import CHANNEL_INDEX, N_CHANNELS
-from rt_engine.engine import RunExecutor, RunState, prepare_run
+from rt_engine.core.channels import CHANNEL_INDEX, N_CHANNELS
+from rt_engine.core.safety import EnvelopeError, Limits, LimitsError, SafetyMonitor, envelope_peaks
+from rt_engine.engine.executor import RunExecutor, RunState, prepare_run
 from rt_engine.rigs.base import RigTrip
 from rt_engine.rigs.network import NetworkRig
 from rt_engine.rigs.virtual import VirtualRig
-from rt_engine.safety import EnvelopeError, Limits, LimitsError, SafetyMonitor, envelope_peaks
 
 SPEC = {"record": "elcentro", "duration": 3.0, "mode": "fast"}
 
@@ -169,3 +169,22 @@ def test_a_rig_trip_without_a_row_keeps_the_samples_before_it(baseline, tmp_path
     assert res.state is RunState.ABORTED and res.trip.code == "rig" and res.trip.step == 49
     assert res.n_samples == 50 and "driver lost the DAQ" in res.reason
     np.testing.assert_array_equal(res.signals, baseline.signals[:50])
+
+
+def test_run_size_is_capped_in_steps_and_memory():
+    """Issue 11: a run's size is checked before anything is allocated (the engine died on
+    dt = 1e-12: 7.28 TiB); the error names dt and says how big the run would be."""
+    import pytest as _pt
+
+    from rt_engine.core.channels import N_CHANNELS
+    from rt_engine.core.runspec import MAX_SIGNAL_BYTES, MAX_STEPS, SpecError, check_size
+
+    assert check_size(5e-4, 600.0) == 1_200_000          # the longest run at the default step fits
+    with _pt.raises(SpecError, match=r"^dt: 10 s at dt 1e-12 s is 1e\+13 steps"):
+        check_size(1e-12, 10.0)
+    by_memory = MAX_SIGNAL_BYTES // (8 * N_CHANNELS)      # rows of signals the memory cap allows
+    assert by_memory < MAX_STEPS
+    with _pt.raises(SpecError, match="MiB"):
+        check_size(600.0 / (by_memory + 10), 600.0)     # within the step cap, beyond the memory cap
+    with _pt.raises(SpecError, match="^dt: "):
+        check_size(float("nan"), 10.0)

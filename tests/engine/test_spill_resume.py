@@ -11,9 +11,6 @@ from __future__ import annotations
 import os
 import shutil
 import signal
-import socket
-import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -21,86 +18,37 @@ from pathlib import Path
 import httpx
 import numpy as np
 import pytest
-from engine_helpers import free_port
+from support.procs import QFTLAB, Proc, free_port, wait_for
 
-from qftlab.proc import die_with_parent
-from rt_engine.channels import N_CHANNELS
-from rt_engine.spill_resume import REFUSED, SIDECAR, SPILL, ResumeResult, find_sidecars, write_sidecar
+from rt_engine.core.channels import N_CHANNELS
+from rt_engine.engine.spill_resume import (
+    REFUSED,
+    SIDECAR,
+    SPILL,
+    ResumeResult,
+    find_sidecars,
+    recover_ring,
+    write_sidecar,
+)
 
-QFTLAB = [sys.executable, "-m", "qftlab"]
 ADMIN_PW = "resume-admin-password"
 ROW_BYTES = N_CHANNELS * 8
 # The heartbeat timeout: long enough that a live engine on this loaded 2-core VM is not taken for
 # dead before it is killed, short enough for the test.
 HEARTBEAT_S = 6.0
-
-
-class Proc:
-    """A subprocess whose stdout+stderr is read by a thread (a full pipe never blocks it)."""
-
-    def __init__(self, args: list[str], env: dict, cwd: Path):
-        self.p = subprocess.Popen(QFTLAB + args, cwd=cwd, env=env, stdout=subprocess.PIPE,
-                                  stderr=subprocess.STDOUT, text=True, preexec_fn=die_with_parent)
-        self.lines: list[str] = []
-        threading.Thread(target=self._drain, daemon=True).start()
-
-    def _drain(self):
-        for line in self.p.stdout:
-            self.lines.append(line)
-
-    def text(self) -> str:
-        return "".join(self.lines)
-
-    def wait_line(self, needle: str, timeout: float) -> str:
-        t_end = time.monotonic() + timeout
-        while time.monotonic() < t_end:
-            for line in list(self.lines):
-                if needle in line:
-                    return line
-            if self.p.poll() is not None:
-                time.sleep(0.2)
-                if not any(needle in ln for ln in self.lines):
-                    break
-            time.sleep(0.05)
-        raise AssertionError(f"no {needle!r} line; output:\n{self.text()[-3000:]}")
-
-    def stop(self):
-        if self.p.poll() is None:
-            try:
-                os.kill(self.p.pid, signal.SIGCONT)   # a frozen process cannot handle SIGTERM
-            except ProcessLookupError:
-                pass
-            self.p.terminate()
-            try:
-                self.p.wait(20)
-            except subprocess.TimeoutExpired:
-                self.p.kill()
-                self.p.wait()
-
-
-def wait_for(cond, timeout: float, what):
-    t_end = time.monotonic() + timeout
-    while True:
-        try:
-            v = cond()
-        except httpx.HTTPError:
-            v = None
-        if v:
-            return v
-        if time.monotonic() > t_end:
-            raise AssertionError(f"timed out waiting for {what() if callable(what) else what}")
-        time.sleep(0.1)
+FREEZE_S = 2.0     # how long the backend is frozen before the kill (the backlog in the spill file)
 
 
 class Lab:
     """The backend (``qftlab serve --no-engine``) and engines of one test, as real processes."""
 
-    def __init__(self, home: Path):
+    def __init__(self, home: Path, heartbeat_s: float = HEARTBEAT_S):
         self.home = home
-        self.port = free_port(socket.SOCK_STREAM)
+        self.heartbeat_s = heartbeat_s
+        self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         self.env = {**os.environ, "QFTLAB_HOME": str(home), "FIRST_ADMIN_PASSWORD": ADMIN_PW,
-                    "ENGINE_HEARTBEAT_TIMEOUT": str(HEARTBEAT_S), "PYTHONUNBUFFERED": "1"}
+                    "ENGINE_HEARTBEAT_TIMEOUT": str(heartbeat_s), "PYTHONUNBUFFERED": "1"}
         self.procs: list[Proc] = []
         self.http = httpx.Client(base_url=self.url + "/api/v1", timeout=30)
         self.work = home / "engine-work"
@@ -122,7 +70,7 @@ class Lab:
         return r.json()["token"]
 
     def spawn(self, args) -> Proc:
-        p = Proc(args, self.env, self.home)
+        p = Proc(QFTLAB + args, env=self.env, cwd=self.home)
         self.procs.append(p)
         return p
 
@@ -163,13 +111,55 @@ class Lab:
 
 
 @pytest.fixture
-def lab(tmp_path):
-    lab = Lab(tmp_path)
+def start_lab(tmp_path):
+    """A starter: ``start_lab(heartbeat_s)`` -> a Lab with its backend up; stopped at teardown."""
+    labs = []
+
+    def _start(heartbeat_s: float = HEARTBEAT_S) -> Lab:
+        labs.append(Lab(tmp_path, heartbeat_s))
+        labs[-1].start_backend()
+        return labs[-1]
+
     try:
-        lab.start_backend()
-        yield lab
+        yield _start
     finally:
-        lab.stop()
+        for lab in labs:
+            lab.stop()
+
+
+@pytest.fixture
+def lab(start_lab):
+    return start_lab()
+
+
+class KeepAlive:
+    """Heartbeats for a run on behalf of its killed engine (its token and engine id, the run's
+    own progress and step), every 0.5 s until stopped: the run stays `running` however long a
+    restarted engine takes to come up on a loaded machine."""
+
+    def __init__(self, lab: Lab, run_id: int):
+        run = lab.run(run_id)
+        self.body = {"engine_id": lab.engine_id, "run_id": run_id, "progress": run["progress"],
+                     "step": run["step"]}
+        self.http = httpx.Client(base_url=lab.url + "/api/v1", headers=lab.engine_headers, timeout=30)
+        self.beats = 0
+        self.done = threading.Event()
+        self.thread = threading.Thread(target=self._beat, daemon=True)
+        self.thread.start()
+
+    def _beat(self):
+        while not self.done.is_set():
+            try:
+                r = self.http.post("/engine/heartbeat", json=self.body)
+                self.beats += r.status_code == 200
+            except httpx.HTTPError:
+                pass
+            self.done.wait(0.5)
+
+    def stop(self):
+        self.done.set()
+        self.thread.join(35)
+        self.http.close()
 
 
 def _spill_rows(path: Path) -> int:
@@ -177,23 +167,32 @@ def _spill_rows(path: Path) -> int:
 
 
 def _kill_with_a_backlog(lab: Lab, eng: Proc, run_id: int) -> tuple[np.ndarray, Path]:
-    """Run until samples stream, freeze the backend 2 s (the spill grows, nothing is stored), kill
-    the engine (-9), keep a copy of its spill file, thaw the backend. Returns (spill rows, run dir)."""
+    """Run until samples stream, freeze the backend FREEZE_S (the spill grows, nothing is stored),
+    kill the engine (-9), keep a copy of its spill file, thaw the backend. Returns (spill rows, run dir)."""
     run_dir = lab.work / f"run-{run_id}"
     wait_for(lambda: lab.run(run_id)["stored_until"] > 1000, 90,
              lambda: f"the run to stream samples: {lab.run(run_id)}\n{eng.text()[-2000:]}")
     assert (run_dir / SIDECAR).exists() and (run_dir / SPILL).exists()
-    os.kill(lab.backend.p.pid, signal.SIGSTOP)
+    os.kill(lab.backend.pid, signal.SIGSTOP)
     try:
         n0 = _spill_rows(run_dir / SPILL)
-        time.sleep(2.0)
+        time.sleep(FREEZE_S)
         assert _spill_rows(run_dir / SPILL) > n0 + 1000, "the engine did not keep spilling"
-        os.kill(eng.p.pid, signal.SIGKILL)
-        assert eng.p.wait(10) == -signal.SIGKILL
-        raw = (run_dir / SPILL).read_bytes()
+        os.kill(eng.pid, signal.SIGKILL)
+        lab.t_kill = time.monotonic()   # (the copy below takes a while on a loaded machine)
+        assert eng.wait(10) == -signal.SIGKILL
+        time.sleep(0.3)   # the loop process dies with it
+        # what is on disk: the spill file plus the rows the loop's ring file holds beyond it
+        # (recovered on a copy: the restarted engine does that itself)
+        copy = lab.home / f"copy-{run_id}"
+        shutil.copytree(run_dir, copy)
+        n_ring = recover_ring(copy)
+        raw = (copy / SPILL).read_bytes()
     finally:
-        os.kill(lab.backend.p.pid, signal.SIGCONT)
-    spill = np.frombuffer(raw[: len(raw) // ROW_BYTES * ROW_BYTES], dtype="<f8").reshape(-1, N_CHANNELS)
+        os.kill(lab.backend.pid, signal.SIGCONT)
+    assert raw and len(raw) % ROW_BYTES == 0
+    spill = np.frombuffer(raw, dtype="<f8").reshape(-1, N_CHANNELS)
+    print(f"\nkilled with {len(spill)} rows on disk, {n_ring} of them only in the ring file")
     return spill.copy(), run_dir
 
 
@@ -220,10 +219,10 @@ def test_restarted_engine_uploads_the_rows_a_kill_9_left_on_its_spill_file(lab):
     eng = lab.start_engine()
     run_id = lab.queue(duration=30.0, mode="realtime")
     spill, run_dir = _kill_with_a_backlog(lab, eng, run_id)
-    t_kill = time.monotonic()
+    t_kill = lab.t_kill
     run = wait_for(lambda: (r := lab.run(run_id))["state"] != "running" and r, 60,
                    "the watchdog to fail the run")
-    assert time.monotonic() - t_kill >= HEARTBEAT_S - 2.5
+    assert time.monotonic() - t_kill >= lab.heartbeat_s - 2.5
     assert run["state"] == "failed" and run["reason"] == "engine heartbeat lost"
     stored_before = run["stored_until"]
     assert stored_before <= len(spill) - 2000, (stored_before, len(spill))   # the backlog
@@ -268,18 +267,38 @@ def test_restarted_engine_uploads_the_rows_a_kill_9_left_on_its_spill_file(lab):
     eng2.stop()
 
 
-def test_engine_restarted_before_the_watchdog_waits_then_uploads(lab):
-    """Restarted at once, the run is still `running` on the backend: the resume does not write into
-    it (409 "still running"), waits in the background, and uploads once the watchdog failed it."""
+def test_engine_restarted_before_the_watchdog_waits_then_uploads(start_lab):
+    """Restarted before the watchdog fired, the run is still `running` on the backend: the resume
+    does not write into it (409 "still running"), waits in the background, and uploads once the
+    watchdog failed it.
+
+    The premise -- the run still `running` when the restarted engine asks -- holds by construction:
+    from the thaw until the restarted engine has printed its resume line the test heartbeats for
+    the run (KeepAlive); the watchdog can fail it only after that. (Left to a race, a 6 s timeout
+    lost it twice here: a restarted engine took 20 s from the thaw to its resume line at load 13-19.)
+    The 10 s timeout leaves 8 s after the 2 s freeze for the backend to take the first heartbeat."""
+    lab = start_lab(10.0)
     eng = lab.start_engine()
     run_id = lab.queue(duration=30.0, mode="realtime")
     spill, run_dir = _kill_with_a_backlog(lab, eng, run_id)
-    eng2 = lab.start_engine()
-    line = eng2.wait_line(f"spill resume: run {run_id}:", 60)
-    assert "pending" in line and "still running" in line, line
-    assert lab.run(run_id)["state"] == "running"
+    keep = KeepAlive(lab, run_id)
+    t_thaw = time.monotonic()
+    try:
+        eng2 = lab.start_engine()
+        line = eng2.wait_line(f"spill resume: run {run_id}:", 120)
+        t_resume = time.monotonic() - t_thaw
+        assert "pending" in line and "still running" in line, line
+        assert lab.run(run_id)["state"] == "running"
+    finally:
+        keep.stop()
+    assert keep.beats >= 1
+    t_released = time.monotonic()
     line = wait_for(lambda: next((ln for ln in eng2.lines if f"run {run_id}:" in ln and "recovered" in ln),
-                                 None), 60, lambda: f"the background resume; output:\n{eng2.text()[-2000:]}")
+                                 None), lab.heartbeat_s + 60,
+                    lambda: f"the background resume; output:\n{eng2.text()[-2000:]}")
+    assert time.monotonic() - t_released >= lab.heartbeat_s - 2.5     # only once the watchdog failed it
+    print(f"\nrestarted engine's resume line {t_resume:.1f} s after the thaw; {keep.beats} heartbeats "
+          f"kept the run; uploaded {time.monotonic() - t_released:.1f} s after they stopped")
     run = lab.run(run_id)
     stored_before = len(spill) - run["telemetry"]["recovered_samples"]
     assert f"{len(spill) - stored_before} samples recovered" in line
@@ -293,7 +312,7 @@ def test_engine_restarted_before_the_watchdog_waits_then_uploads(lab):
 def test_sidecars_of_others_are_left_and_unusable_ones_set_aside(tmp_path):
     """The local rules, without a backend: another backend's or engine's sidecar is skipped and
     kept; a sidecar with another row layout is refused (renamed, spill kept for a person)."""
-    from rt_engine.spill_resume import resume_all
+    from rt_engine.engine.spill_resume import resume_all
 
     class Client:     # refuses to be called: none of these may reach a backend
         base = "http://127.0.0.1:1/api/v1/engine"

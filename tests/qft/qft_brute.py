@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from rt_engine.qft.specs import closed_loop
+from rt_engine.core.qft.specs import closed_loop
 
 
 def brute_allowed(specs, omega, P, P0, psi_deg, ell, rtol=1e-9):
@@ -45,3 +45,43 @@ def assert_bounds_match(specs, omega, P, P0, psi_deg, a_lo, a_hi, ell):
         assert near.all(), (psi_deg, ell[np.flatnonzero(bad)[~near]][:5], a_lo, a_hi)
 
 
+
+
+DB_GRID = np.arange(-120.0, 120.0, 0.002)
+
+
+def _masks(a_lo, a_hi, grid_db=DB_GRID):
+    """Membership of a dB grid in the allowed intervals of every phase: (Q, G) bool."""
+    with np.errstate(divide="ignore"):
+        lo = np.where(np.isnan(a_lo), np.inf, 20 * np.log10(np.where(np.isnan(a_lo), 1.0, a_lo)))
+        hi = np.where(np.isnan(a_hi), -np.inf, 20 * np.log10(np.where(np.isnan(a_hi), 1.0, a_hi)))
+    lo = np.where(np.isnan(a_lo), np.inf, lo)
+    hi = np.where(np.isnan(a_hi), -np.inf, hi)
+    g = grid_db[None, None, :]
+    return np.any((g >= lo[:, :, None]) & (g <= hi[:, :, None]), axis=1)
+
+
+def _one_sided(x, y, grid_db=DB_GRID):
+    """Largest dB distance from a grid point allowed in x but not in y to the nearest y-allowed point."""
+    worst = 0.0
+    for xr, yr in zip(x, y, strict=True):
+        bad = np.flatnonzero(xr & ~yr)
+        if not bad.size:
+            continue
+        ok = np.flatnonzero(yr)
+        if not ok.size:
+            return np.inf
+        k = np.clip(np.searchsorted(ok, bad), 1, ok.size) - 1
+        k2 = np.clip(k + 1, 0, ok.size - 1)
+        d = np.minimum(np.abs(grid_db[bad] - grid_db[ok[k]]), np.abs(grid_db[bad] - grid_db[ok[k2]]))
+        worst = max(worst, float(d.max()))
+    return worst
+
+
+def discrepancy_db(bound, reference):
+    """How far two bounds (each ``(a_lo, a_hi)`` of shape (Q, K)) disagree, in dB along magnitude.
+
+    Returns ``(unsafe, conservative)``: the largest distance from a magnitude that ``bound``
+    allows but ``reference`` forbids to the reference's allowed set, and the other way round."""
+    x, y = _masks(*bound), _masks(*reference)
+    return _one_sided(x, y), _one_sided(y, x)

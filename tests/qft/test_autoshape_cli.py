@@ -10,9 +10,9 @@ import pytest
 
 from qftlab.cli import main
 from qftlab.nichols import mn_grid, nichols_figure
-from rt_engine.qft import Zpk, evaluate_design
-from rt_engine.qft.autoshape import autoshape, recheck_controller
-from rt_engine.qft.design import evaluator_for, parse_description
+from rt_engine.core.qft import Zpk, evaluate_design
+from rt_engine.core.qft.autoshape import autoshape, recheck_controller
+from rt_engine.core.qft.design import evaluator_for, parse_description
 
 FEEDBACK_NEEDED = {
     "name": "needs-feedback", "plant": {"num": ["k"], "den": [1, "a", 0]},

@@ -6,14 +6,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from qft_brute import assert_bounds_match
 
-from rt_engine.qft.bounds import compute_bounds, phase_grid
-from rt_engine.qft.design import parse_description
-from rt_engine.qft.specs import parse_spec
+from rt_engine.core.qft.bounds import compute_bounds, phase_grid
+from rt_engine.core.qft.design import evaluator_for, parse_description
+from rt_engine.core.qft.specs import parse_spec
 
 ELL = np.logspace(-5, 5, 3001)
 
 
-@pytest.mark.parametrize("name", ["ev_clipped", "ev_model"], ids=["paper-clipped", "paper-model"])
+@pytest.mark.parametrize("name", ["ev_clipped_grid", "ev_model_grid"], ids=["paper-clipped", "paper-model"])
 def test_preset_bounds_equal_brute_force_at_every_phase(name, request):
     ev = request.getfixturevalue(name)
     for f, omega in enumerate(ev.omegas):
@@ -61,10 +61,11 @@ def test_infeasible_phases_are_reported():
 
 @pytest.mark.parametrize("method", ["numpy", "numba"])
 def test_numba_kernel_equals_numpy(ev_model, method):
+    kw = {"subsets": ev_model.subsets}
     b = compute_bounds(ev_model.specs, ev_model.omegas, ev_model.P, ev_model.P0, ev_model.phase_deg,
-                       method=method)
+                       method=method, **kw)
     ref = compute_bounds(ev_model.specs, ev_model.omegas, ev_model.P, ev_model.P0, ev_model.phase_deg,
-                         method="numpy")
+                         method="numpy", **kw)
     for f in range(len(b)):
         for got, exp in zip([b[f]["combined"]] + b[f]["specs"], [ref[f]["combined"]] + ref[f]["specs"],
                             strict=True):
@@ -117,3 +118,21 @@ def test_spec_aliases_and_errors():
         parse_spec({"type": "stability", "weight": -1}, 1)
     with pytest.raises(ValueError, match=r"specs\[0\].weight.table"):
         parse_spec({"type": "stability", "weight": {"table": [[1, 0]]}}, 0)
+
+
+@pytest.mark.parametrize("name", ["vibration-clipped", "vibration-model"])
+def test_numba_kernel_equals_numpy_with_origin_discs_pruned(name):
+    # the vibration presets' reduction spec (|1/(1+L)| ≤ 0.5 per plant) forbids a disc containing
+    # the origin: the kernel drops the points another point dominates and walks the rest by a
+    # bound; the numpy reference solves every point at every phase
+    from rt_engine.core.qft.bounds import _bounds_numba, _bounds_numpy, relative_template
+
+    ev = evaluator_for(parse_description({"preset": name}))
+    psi = np.radians(ev.phase_deg)
+    for f, omega in enumerate(ev.omegas):
+        r, dth = relative_template(ev.P[f][ev.subsets[f]], ev.P0[f])
+        got = _bounds_numba(ev.specs, omega, psi, r, dth, abs(ev.P0[f]))
+        exp = _bounds_numpy(ev.specs, omega, psi, r, dth, abs(ev.P0[f]))
+        for g, e in zip([got[0]] + got[1], [exp[0]] + exp[1], strict=True):
+            np.testing.assert_allclose(g[0], e[0], rtol=1e-9)
+            np.testing.assert_allclose(g[1], e[1], rtol=1e-9)

@@ -6,10 +6,10 @@ import control
 import numpy as np
 import pytest
 
-from rt_engine.control import paper
-from rt_engine.qft import Zpk, evaluate_design
-from rt_engine.qft.bounds import allowed_at
-from rt_engine.qft.plant import nichols
+from rt_engine.core.control import paper
+from rt_engine.core.qft import Zpk, evaluate_design
+from rt_engine.core.qft.bounds import allowed_at
+from rt_engine.core.qft.plant import nichols
 
 
 def test_controller_on_a_bound_has_zero_margin(ev_clipped):
@@ -37,7 +37,7 @@ def test_eq39_closed_loop_is_unstable_and_both_checks_agree():
     P = control.tf([1], [paper.M1_SCALED, paper.C11_SCALED, paper.K11_SCALED])
     ref_unstable = np.max(control.poles(control.feedback(G * P, 1)).real) > 0
     assert ref_unstable and st["nominal"] is False
-    assert st["robust"] is False and st["n_unstable_plants"] == r["n_template_points"]
+    assert st["robust"] is False and st["n_unstable_plants"] == st["n_plants_checked"] > 0
     assert st["nyquist_conclusive"] and st["checks_agree"]
     assert all(z == 2 for z in st["nyquist_unstable_poles"])
     assert r["verdict"]["ok"] is False and r["verdict"]["meets_bounds"] is True
@@ -47,7 +47,9 @@ def test_eq50_meets_specs_and_is_robustly_stable():
     r = evaluate_design({"preset": "paper-model"})
     assert r["verdict"]["ok"] is True
     assert r["stability"]["robust"] and r["stability"]["checks_agree"]
-    assert r["n_template_points"] == 50
+    assert r["template"]["method"] == "exact" and r["template"]["converged"]
+    assert r["template"]["n_boxes"] == 2                    # z0 = ±1.11: a union of two boxes
+    assert r["stability"]["zero_exclusion"] == {"ok": True, "omega_hz": None, "exact": True}
     assert r["open_loop"]["meets_specs_at_design_frequencies"] is True
 
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from qftlab.cli import main
-from rt_engine.qft import Zpk, evaluate_design
+from rt_engine.core.qft import Zpk, evaluate_design
 
 # plant k/(s(s+a)), k in [1, 10], a in [1, 5]; W6b = 1.1·4/(s²+2.4s+4) (underdamped 2nd order),
 # W6a = 0.9·180/((s+1)(s+3)(s+6)(s+10)) (overdamped 4th order); G found by the auto shaper (rounded)

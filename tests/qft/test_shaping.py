@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from rt_engine.control import paper
-from rt_engine.qft import Zpk, evaluate_design
-from rt_engine.qft.shaping import (
+from rt_engine.core.control import paper
+from rt_engine.core.qft import Zpk, evaluate_design
+from rt_engine.core.qft.shaping import (
     add_complex_pair,
     add_lead_lag,
     add_notch,

@@ -1,75 +1,69 @@
-"""QFT designs: evaluate (no storing, for interactive dragging), save, read.
+"""QFT designs: evaluate (no storing, for interactive dragging), save, read, export.
 
-The toolbox is ``rt_engine.qft.evaluate_design(description) -> dict`` (see docs/qft.md); a
-ValueError from it is bad input (422).
+The toolbox call (with the monotonic clock, one evaluation at a time) is
+`backend.crud.designs.evaluate`; a description it refuses is 422 naming the field, and so is a
+search option beyond the caps of `backend.schemas.lab.SEARCH_CAPS`.
 """
 
 from __future__ import annotations
 
+from typing import Literal
+
 from fastapi import APIRouter, Query
-from sqlalchemy import func, select
+from fastapi.responses import PlainTextResponse, StreamingResponse
 
 from backend.api.deps import CurrentUser, IdPath, OperatorDep, SessionDep
-from backend.crud.audit import audit
-from backend.crud.errors import Invalid, NotFound
-from backend.models import Design
-from backend.schemas.experiments import tf_to_json
-from backend.schemas.lab import DesignCreate, DesignEvaluate, DesignPublic, DesignsPublic
+from backend.crud.designs import create_design, evaluate, export_text, get_design, list_designs
+from backend.crud.errors import Invalid
+from backend.schemas.lab import DesignCreate, DesignEvaluate, DesignExport, DesignPublic, DesignsPublic
 
 router = APIRouter(prefix="/designs", tags=["designs"])
 
 
-def evaluate(description: dict, auto: bool) -> tuple[dict, dict | None]:
-    """Run the toolbox; returns (result, controller_tf or None)."""
-    from rt_engine.qft import evaluate_design
-
-    desc = dict(description)
-    if auto:
-        desc["auto"] = True
-    try:
-        result = evaluate_design(desc)
-    except (ValueError, TypeError, KeyError, ArithmeticError) as exc:
-        raise Invalid(("body", "description"), str(exc) or type(exc).__name__) from None
-    ctrl = result.get("controller") if isinstance(result, dict) else None
-    tf = None
-    if isinstance(ctrl, dict) and "gain" in ctrl and not ctrl.get("delay"):   # runs take delay-free TFs
-        try:
-            tf = tf_to_json(ctrl)
-        except (ValueError, TypeError, KeyError):
-            tf = None
-    return result, tf
-
-
 @router.post("/evaluate")
 def evaluate_only(p: OperatorDep, body: DesignEvaluate) -> dict:
-    """Evaluate a design description without storing it."""
-    result, _ = evaluate(body.description, body.auto)
+    """Evaluate a design description without storing it (``parts: "analysis"``: the controller's
+    analysis only — the browser's payload per edit once it holds the bounds)."""
+    result, _ = evaluate(body.description, body.auto, body.parts)
     return result
 
 
 @router.post("", response_model=DesignPublic, status_code=201)
 def create(session: SessionDep, p: OperatorDep, body: DesignCreate):
-    result, tf = evaluate(body.description, body.auto)
-    row = Design(name=body.name, auto=body.auto, description=body.description, result=result,
-                 controller_tf=tf, created_by=p.user_id)
-    session.add(row)
-    session.flush()
-    audit(session, p.actor, "design.create", f"design:{row.id}", {"name": row.name}, p.user_id)
-    session.commit()
-    return row
+    return create_design(session, body.name, body.description, body.auto, p.actor, p.user_id)
 
 
 @router.get("", response_model=DesignsPublic)
 def read_designs(session: SessionDep, p: CurrentUser, skip: int = Query(0, ge=0, le=10**9),
                  limit: int = Query(100, ge=1, le=1000)):
-    rows = session.scalars(select(Design).order_by(Design.id.desc()).offset(skip).limit(limit)).all()
-    return DesignsPublic(data=[DesignPublic.model_validate(r) for r in rows],
-                         count=session.scalar(select(func.count()).select_from(Design)))
+    rows, count = list_designs(session, skip, limit)
+    return DesignsPublic(data=[DesignPublic.model_validate(r) for r in rows], count=count)
 
 
 @router.get("/{design_id}", response_model=DesignPublic)
 def read_design(session: SessionDep, p: CurrentUser, design_id: IdPath):
-    row = session.get(Design, design_id)
-    if row is None:
-        raise NotFound(f"design {design_id} not found")
-    return row
+    return get_design(session, design_id)
+
+
+def _export(controller, fmt: str, name: str) -> PlainTextResponse:
+    text, filename = export_text(controller, fmt, name)
+    return PlainTextResponse(text, headers={"Content-Disposition": f'attachment; filename="{filename}"'})
+
+
+@router.post("/export", response_class=StreamingResponse,   # errors stay documented as JSON
+             responses={200: {"content": {"text/plain": {}}}})
+def export_unsaved(p: CurrentUser, body: DesignExport):
+    """A controller (as a design result gives it) as a python-control snippet, MATLAB text or JSON."""
+    return _export(body.controller, body.format, body.name)
+
+
+@router.get("/{design_id}/export", response_class=StreamingResponse,
+            responses={200: {"content": {"text/plain": {}}}})
+def export_saved(session: SessionDep, p: CurrentUser, design_id: IdPath,
+                 format: Literal["python", "matlab", "json"] = "python"):   # noqa: A002 - the query name
+    """A saved design's controller as text (G = 0 exports as the zero transfer function)."""
+    row = get_design(session, design_id)
+    ctrl = (row.result or {}).get("controller")
+    if ctrl is None:
+        raise Invalid(("path", "design_id"), f"design {design_id} has no controller to export")
+    return _export(ctrl, format, row.name)

@@ -30,8 +30,11 @@ def read_engines(session: SessionDep, settings: SettingsDep, p: CurrentUser):
 
 @router.post("/tokens", response_model=ApiTokenCreated, status_code=201)
 def create_engine_token(session: SessionDep, p: AdminDep, body: EngineTokenCreate):
-    """A token for one more engine (it reaches only the engine API); shown once."""
-    row, plain = issue_token(session, kind="engine", name=body.name, expires_minutes=body.expires_minutes)
-    audit(session, p.actor, "engine-token.create", f"token:{row.id}", {"name": body.name}, p.user_id)
+    """A token for one more engine (it reaches only the engine API); shown once. It is bound to
+    one engine: ``engine_name``, or the name it first registers."""
+    row, plain = issue_token(session, kind="engine", name=body.name, expires_minutes=body.expires_minutes,
+                             engine_name=body.engine_name)
+    audit(session, p.actor, "engine-token.create", f"token:{row.id}",
+          {"name": body.name, "engine_name": body.engine_name}, p.user_id)
     session.commit()
     return ApiTokenCreated(**ApiTokenPublic.model_validate(row).model_dump(), token=plain)

@@ -6,9 +6,11 @@ from fastapi import APIRouter
 from sqlalchemy import select
 
 from backend.api.deps import CurrentUser, IdPath, OperatorDep, SessionDep
+from backend.crud.annotations import annotate
 from backend.crud.errors import NotFound
 from backend.crud.experiments import check_experiment, create_experiment
 from backend.models import Experiment, Run
+from backend.schemas.common import NotesTagsPatch
 from backend.schemas.experiments import ExperimentCheck, ExperimentCreate, ExperimentPublic
 
 router = APIRouter(prefix="/experiments", tags=["experiments"])
@@ -21,7 +23,7 @@ def create(session: SessionDep, p: OperatorDep, body: ExperimentCreate):
     """Queue the spec's run (a batch: records x controllers runs). On a hardware rig a run whose
     predicted response exceeds the effective limits is refused (422, nothing stored)."""
     exp, runs = create_experiment(session, body, p.actor, p.user_id)
-    return ExperimentPublic(id=exp.id, name=exp.name, run_ids=[r.id for r in runs])
+    return _public(session, exp)
 
 
 @router.post("/check", response_model=ExperimentCheck)
@@ -37,5 +39,16 @@ def read(session: SessionDep, p: CurrentUser, experiment_id: IdPath):
     exp = session.get(Experiment, experiment_id)
     if exp is None:
         raise NotFound(f"experiment {experiment_id} not found")
+    return _public(session, exp)
+
+
+@router.patch("/{experiment_id}", response_model=ExperimentPublic)
+def patch(session: SessionDep, p: CurrentUser, experiment_id: IdPath, body: NotesTagsPatch):
+    """Edit an experiment's notes and/or tags (operator, admin, or its submitter); audited."""
+    return _public(session, annotate(session, "experiment", experiment_id, body.notes, body.tags, p))
+
+
+def _public(session, exp: Experiment) -> ExperimentPublic:
     ids = session.scalars(select(Run.id).where(Run.experiment_id == exp.id).order_by(Run.id)).all()
-    return ExperimentPublic(id=exp.id, name=exp.name, run_ids=list(ids))
+    return ExperimentPublic(id=exp.id, name=exp.name, run_ids=list(ids), notes=exp.notes or "",
+                            tags=list(exp.tags or []))

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from fastapi import APIRouter, File, Form, Query, UploadFile
+import numpy as np
+from fastapi import APIRouter, File, Form, Query, Request, UploadFile
 
 from backend.api.deps import CurrentUser, IdPath, OperatorDep, SessionDep, SettingsDep
+from backend.api.responses import json_response
 from backend.crud.audit import audit
 from backend.crud.errors import Invalid
 from backend.crud.records import get_record, list_records, upload_record
@@ -34,22 +36,13 @@ def read_record(session: SessionDep, p: CurrentUser, record_id: IdPath):
 
 @router.get("/{record_id}/data")
 def read_record_data(session: SessionDep, p: CurrentUser, record_id: IdPath):
-    """The record as stored (unscaled, in g) for plotting: ``{"name", "dt", "accel_g": [...]}``."""
-    import numpy as np
-
+    """The record as stored (unscaled, in g) for plotting: ``{"name", "dt", "accel_g": [...]}``
+    (rendered in this worker thread a block at a time: a record can hold a million samples)."""
     r = get_record(session, record_id)
-    return {"name": r.name, "dt": r.dt, "accel_g": np.frombuffer(r.accel_g, dtype="<f8").tolist()}
+    return json_response({"name": r.name, "dt": r.dt, "accel_g": np.frombuffer(r.accel_g, dtype="<f8")})
 
 
-@router.post("", response_model=RecordPublic, status_code=201)
-async def create_record(session: SessionDep, settings: SettingsDep, p: OperatorDep,
-                        file: Annotated[UploadFile, File(description="AT2 or CSV file")],
-                        name: Annotated[str | None, Form(max_length=100)] = None,
-                        format: Annotated[Literal["at2", "csv"] | None, Form()] = None):
-    """Upload a record; a parse error is a 422 naming the line."""
-    raw = await file.read(settings.MAX_UPLOAD_BYTES + 1)
-    if len(raw) > settings.MAX_UPLOAD_BYTES:
-        raise Invalid(("body", "file"), f"larger than {settings.MAX_UPLOAD_BYTES} bytes")
+def _decode_upload(raw: bytes) -> str:
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError:
@@ -59,9 +52,27 @@ async def create_record(session: SessionDep, settings: SettingsDep, p: OperatorD
             raise Invalid(("body", "file"), "not a text file") from None
     if "\x00" in text:
         raise Invalid(("body", "file"), "not a text file (NUL bytes)")
-    row = upload_record(session, text=text, filename=file.filename or "", name=name, fmt=format,
-                        uploaded_by=p.user_id)
-    audit(session, p.actor, "record.upload", f"record:{row.id}", {"name": row.name, "npts": row.npts},
-          p.user_id)
-    session.commit()
-    return _public(row)
+    return text
+
+
+@router.post("", response_model=RecordPublic, status_code=201)
+async def create_record(request: Request, session: SessionDep, settings: SettingsDep, p: OperatorDep,
+                        file: Annotated[UploadFile, File(description="AT2 or CSV file")],
+                        name: Annotated[str | None, Form(max_length=100)] = None,
+                        format: Annotated[Literal["at2", "csv"] | None, Form()] = None):
+    """Upload a record; a parse error is a 422 naming the line. Parsed in a bulk thread
+    (a million-line file takes seconds: the event loop keeps serving meanwhile)."""
+    session.close()   # no connection held while the file arrives; the worker thread takes one
+    raw = await file.read(settings.MAX_UPLOAD_BYTES + 1)
+    if len(raw) > settings.MAX_UPLOAD_BYTES:
+        raise Invalid(("body", "file"), f"larger than {settings.MAX_UPLOAD_BYTES} bytes")
+
+    def store() -> RecordPublic:
+        row = upload_record(session, text=_decode_upload(raw), filename=file.filename or "", name=name,
+                            fmt=format, uploaded_by=p.user_id)
+        audit(session, p.actor, "record.upload", f"record:{row.id}", {"name": row.name, "npts": row.npts},
+              p.user_id)
+        session.commit()
+        return _public(row)
+
+    return await request.app.state.bulk.run(store)

@@ -8,31 +8,34 @@ sends its last status and ``end``, then the server closes. Close codes: 4401 bad
 from __future__ import annotations
 
 import asyncio
-import json
 
-import numpy as np
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from starlette.concurrency import run_in_threadpool
 
 from backend.api.deps import IdPath
-from backend.api.routes.runs import run_status
-from backend.crud.runs import iter_chunks
+from backend.api.ws.disconnect import until_disconnect
+from backend.crud.samples import read_decimated
 from backend.crud.users import resolve_token
-from backend.live import decimation_for, samples_message
+from backend.live import LiveKind, LiveMessage, decimation_for, run_status
 from backend.models import Run
 from backend.models.runs import FINAL_STATES
-from rt_engine.channels import N_CHANNELS
 
 router = APIRouter()
 
 
+def viewer_code(session, token: str | None) -> int:
+    """0 if ``token`` may watch a live feed (a user's token with ``read``), else the close code:
+    4401 bad token, 4403 not allowed (also for the study progress feed)."""
+    p = resolve_token(session, token) if token else None
+    if p is None:
+        return 4401
+    return 4403 if p.kind != "user" or "read" not in p.scopes else 0
+
+
 def _load(app, token: str | None, run_id: int):
     with app.state.sessionmaker() as session:
-        p = resolve_token(session, token) if token else None
-        if p is None:
-            return 4401, None
-        if p.kind != "user" or "read" not in p.scopes:
-            return 4403, None
+        if code := viewer_code(session, token):
+            return code, None
         run = session.get(Run, run_id)
         if run is None:
             return 4404, None
@@ -44,31 +47,9 @@ def _window_from_db(app, run_id: int, dt: float, n_stored: int, rows: int) -> tu
     d = decimation_for(dt, app.state.hub.rate_hz)
     first = max(0, n_stored - rows * d)
     first += (-first) % d
-    out = []
     with app.state.sessionmaker() as session:
-        for ch in iter_chunks(session, run_id, from_row=first):
-            a = np.frombuffer(ch.data, dtype="<f8").reshape(-1, N_CHANNELS)
-            idx = np.arange(ch.start, ch.start + ch.n)
-            m = (idx >= first) & ((idx - first) % d == 0)
-            if m.any():
-                out.append(a[m])
-    data = np.concatenate(out).tolist() if out else []
+        data = read_decimated(session, run_id, first, None, d).tolist()
     return first, d, data
-
-
-async def _until_disconnect(ws: WebSocket, q: asyncio.Queue) -> None:
-    """Wait for the client to go away, then wake the forwarding loop with an empty message."""
-    try:
-        while (await ws.receive()).get("type") != "websocket.disconnect":
-            pass
-    except (WebSocketDisconnect, RuntimeError):
-        pass
-    while True:
-        try:
-            q.put_nowait("")
-            return
-        except asyncio.QueueFull:
-            q.get_nowait()
 
 
 @router.websocket("/runs/{run_id}/live")
@@ -80,7 +61,7 @@ async def live(ws: WebSocket, run_id: IdPath):
     if code:
         msg = {4401: "invalid or missing token", 4403: "needs a viewer token",
                4404: f"run {run_id} not found"}
-        await ws.send_text(json.dumps({"type": "error", "code": code, "detail": msg[code]}))
+        await ws.send_text(LiveMessage.error(code, msg[code]).text)
         await ws.close(code=code, reason=msg[code])
         return
     status, dt, _ = info
@@ -89,36 +70,34 @@ async def live(ws: WebSocket, run_id: IdPath):
         # status read after subscribing: nothing published from now on is missed
         code, info = await run_in_threadpool(_load, app, ws.query_params.get("token"), run_id)
         status, dt, n_stored = info
-        await ws.send_text(json.dumps({"type": "status", **status}))
+        await ws.send_text(LiveMessage.status(status).text)
         sent_until = -1
         if window:
             sent_until = window[-1][0]
-            await ws.send_text(samples_message(window[0][0], d, [r for _, r in window]))
+            await ws.send_text(LiveMessage.samples(window[0][0], d, [r for _, r in window]).text)
         elif not had_feed and n_stored:
             first, d2, data = await run_in_threadpool(_window_from_db, app, run_id, dt, n_stored,
                                                       hub.window_rows(dt))
             if data:
                 sent_until = first + (len(data) - 1) * d2
-                await ws.send_text(samples_message(first, d2, data))
+                await ws.send_text(LiveMessage.samples(first, d2, data).text)
         if status["state"] in FINAL_STATES:
-            await ws.send_text(json.dumps({"type": "end", "state": status["state"]}))
+            await ws.send_text(LiveMessage.end(status["state"]).text)
             await ws.close()
             return
         # one task watches for the client going away; this loop only forwards messages
-        receiver = asyncio.ensure_future(_until_disconnect(ws, q))
+        receiver = asyncio.ensure_future(until_disconnect(ws, q))
         try:
             while True:
-                text = await q.get()
-                if not text:      # the client went away
+                msg: LiveMessage | None = await q.get()
+                if msg is None:      # the client went away
                     return
-                if sent_until >= 0 and text.startswith('{"type": "samples"'):
-                    m = json.loads(text)
-                    last = m["start"] + (len(m["data"]) - 1) * m["decimation"]
-                    if last <= sent_until:
+                if sent_until >= 0 and msg.kind is LiveKind.samples:
+                    if msg.last_row is not None and msg.last_row <= sent_until:
                         continue   # already in the window sent at connect
                     sent_until = -1
-                await ws.send_text(text)
-                if text.startswith('{"type": "end"'):
+                await ws.send_text(msg.text)
+                if msg.kind is LiveKind.end:
                     await ws.close()
                     return
         finally:

@@ -2,6 +2,7 @@
 
 import * as api from "../api.js";
 import { field, fmt, fmtTime, h, select, showFieldErrors, toast } from "../dom.js";
+import { limitLabel, limitSI, limitShown, meta } from "../meta.js";
 
 export const title = "Admin";
 
@@ -30,7 +31,7 @@ function showSecret(what, tok) {
 async function drawUsers() {
   const users = api.listOf(await api.get("/users", { limit: 1000 })).data;
   els.users.replaceChildren(h("div", { class: "table-wrap" }, h("table", { id: "users-table" },
-    h("thead", {}, h("tr", {}, h("th", {}, "user"), h("th", {}, "role"), h("th", {}, "active"), h("th", {}, "created"), h("th", {}, "API token"))),
+    h("thead", {}, h("tr", {}, h("th", {}, "user"), h("th", {}, "role"), h("th", {}, "active"), h("th", {}, "created"), h("th", {}, "API token"), h("th", {}, "password"))),
     h("tbody", {}, users.map((u) => {
       const role = select(ROLES, u.role);
       role.setAttribute("aria-label", `role of ${u.username}`);
@@ -45,10 +46,11 @@ async function drawUsers() {
           toast(`Token creation failed: ${e.message}`);
         }
       } }, "New token");
-      return h("tr", {}, h("td", {}, u.username, u.full_name ? h("small", { class: "help" }, u.full_name) : null), h("td", {}, role),
-        h("td", {}, active), h("td", {}, fmtTime(u.created_at)), h("td", {}, tokBtn));
+      return h("tr", { dataset: { user: u.username } }, h("td", {}, u.username, u.full_name ? h("small", { class: "help" }, u.full_name) : null), h("td", {}, role),
+        h("td", {}, active), h("td", {}, fmtTime(u.created_at)), h("td", {}, tokBtn), h("td", {}, passwordReset(u)));
     })))),
-  revokeForm());
+  h("h3", {}, "API tokens"), h("div", { id: "tokens" }));
+  await drawTokens(users);
 }
 
 async function patchUser(u, body) {
@@ -62,21 +64,62 @@ async function patchUser(u, body) {
   }
 }
 
-function revokeForm() {
-  const id = field("Revoke token id", h("input", { type: "number", min: "1", step: "1" }), { name: "token_id" });
-  const form = h("form", { class: "inline-fields", id: "revoke-form" }, id.wrap, h("button", { type: "submit", class: "danger" }, "Revoke"));
+/** "Set password…": a small form in the user's row (POST /users/{id}/password; signs the user out). */
+function passwordReset(u) {
+  const pass = field(`New password for ${u.username}`, h("input", { type: "password", autocomplete: "new-password" }), { name: "password", help: "at least 8 characters; signs them out" });
+  const form = h("form", { class: "password-reset", novalidate: true, hidden: true }, pass.wrap,
+    h("button", { type: "submit", class: "small primary" }, "Set password"), " ",
+    h("button", { type: "button", class: "small", onclick: () => { form.hidden = true; open.hidden = false; } }, "Cancel"));
+  const open = h("button", { type: "button", class: "small", onclick: () => { form.hidden = false; open.hidden = true; pass.input.focus(); } }, "Reset password…");
   form.addEventListener("submit", async (ev) => {
     ev.preventDefault();
     try {
-      await api.del(`/tokens/${Number(id.input.value)}`);
+      const out = await api.post(`/users/${u.id}/password`, { password: pass.input.value });
       showFieldErrors(form, {});
-      toast(`Token ${id.input.value} revoked.`, "info");
+      form.reset();
+      form.hidden = true;
+      open.hidden = false;
+      toast(`Password of ${u.username} set${out.sessions_revoked ? `; ${out.sessions_revoked} sign-in session(s) ended` : ""}.`, "info");
       drawAudit();
+      drawTokens();
     } catch (e) {
-      showFieldErrors(form, { token_id: e.status === 422 ? Object.values(e.fieldErrors()).join("; ") || e.message : e.message });
+      showFieldErrors(form, e.status === 422 ? e.fieldErrors() : { password: e.message });
     }
   });
-  return form;
+  return h("div", {}, open, form);
+}
+
+let userNames = new Map();   // user id -> name, for the token list
+let showSessions = false;
+/** Every token that still works, with its owner, name and scopes, each with a Revoke button. */
+async function drawTokens(users) {
+  if (users) userNames = new Map(users.map((u) => [u.id, u.username]));
+  const box = document.getElementById("tokens");
+  if (!box) return;
+  const all = api.listOf(await api.get("/tokens", { limit: 1000 })).data;
+  // sign-in sessions (a token per sign-in, named "login") are many: listed on request
+  const sessions = all.filter((t) => t.kind === "user" && t.name === "login");
+  const toks = showSessions ? all : all.filter((t) => !sessions.includes(t));
+  const toggle = h("label", { class: "check" }, h("input", { type: "checkbox", id: "show-sessions", checked: showSessions,
+    onchange: (ev) => { showSessions = ev.target.checked; drawTokens(); } }), `also list the ${sessions.length} sign-in session${sessions.length === 1 ? "" : "s"}`);
+  box.replaceChildren(toggle, toks.length ? h("div", { class: "table-wrap" }, h("table", { id: "tokens-table" },
+    h("thead", {}, h("tr", {}, h("th", {}, "id"), h("th", {}, "owner"), h("th", {}, "name"), h("th", {}, "scopes"), h("th", {}, "created"), h("th", {}, "expires"), h("th", {}, ""))),
+    h("tbody", {}, toks.map((t) => {
+      const owner = t.kind === "engine" ? "engine" : userNames.get(t.user_id) || `user #${t.user_id}`;
+      const what = `${owner}'s token "${t.name || "unnamed"}" (#${t.id})`;
+      return h("tr", { dataset: { token: t.id } }, h("td", { class: "num" }, t.id), h("td", {}, owner), h("td", {}, t.name || "—"),
+        h("td", {}, t.scopes), h("td", {}, fmtTime(t.created_at)), h("td", {}, t.expires_at ? fmtTime(t.expires_at) : "never"),
+        h("td", {}, h("button", { type: "button", class: "small danger", "aria-label": `Revoke ${what}`, onclick: async () => {
+          try {
+            await api.del(`/tokens/${t.id}`);
+            toast(`Revoked ${what}.`, "info");
+            drawTokens();
+            drawAudit();
+          } catch (e) {
+            toast(`Revoke failed: ${e.message}`);
+          }
+        } }, "Revoke")));
+    })))) : h("p", { class: "muted" }, "No token is valid."));
 }
 
 function newUserForm() {
@@ -129,20 +172,30 @@ async function drawRigs() {
     e.rigs.map((r) => h("details", { class: "rig" }, h("summary", {}, `${r.name} — ${r.kind}${r.hardware ? ", hardware" : ""}`),
       Object.keys(r.limits || {}).length
         ? h("table", {}, h("thead", {}, h("tr", {}, h("th", {}, "limit"), h("th", { class: "num" }, "value"))),
-          h("tbody", {}, Object.entries(r.limits).map(([k, v]) => h("tr", {}, h("td", {}, k.replaceAll("_", " ")), h("td", { class: "num" }, typeof v === "number" ? fmt(v, 4) : JSON.stringify(v))))))
+          h("tbody", {}, Object.entries(r.limits).map(([k, v]) => h("tr", {}, h("td", {}, limitName(k)), h("td", { class: "num" }, limitValue(k, v))))))
         : h("p", { class: "muted" }, "no limits advertised"))))),
     h("h3", {}, "Lab limits per rig"),
     h("p", { class: "muted" }, "Applied to every run on the rig (the tighter of these and the experiment's own); the engine still bounds both by the rig's hard limits."),
     ...(api.listOf(await api.get("/rigs")).data.map(labLimitsForm)));
 }
 
-const LIMIT_FIELDS = [["stroke_m", "stroke ± [m]"], ["force_n", "damper force [N]"], ["velocity_mps", "piston velocity [m/s]"],
-  ["drift_m", "structure drift [m]"], ["voltage_min", "voltage min [V]"], ["voltage_max", "voltage max [V]"], ["timeout_steps", "measurement timeout [steps]"]];
+/** The core's label of a Limits key with the unit forms use (e.g. "… [N]"), else the key itself. */
+function limitName(key) {
+  const k = meta().limit_keys.find((x) => x.key === key);
+  return k ? limitLabel(k) : key;
+}
+
+function limitValue(key, v) {
+  const k = meta().limit_keys.find((x) => x.key === key);
+  if (typeof v !== "number") return JSON.stringify(v);
+  return fmt(k ? limitShown(k, v) : v, 4);
+}
 
 function labLimitsForm(rig) {
-  const inputs = LIMIT_FIELDS.map(([key, label]) => {
-    const f = field(label, h("input", { type: "number", step: "any", value: rig.lab_limits?.[key] ?? "", placeholder: rig.hard_limits?.[key] ?? "" }), { name: `limits.${key}` });
-    return [key, f];
+  const keys = meta().limit_keys;   // rt_engine.core.safety.Limits fields, with units (typed as shown: stroke in mm)
+  const inputs = keys.map((k) => {
+    const f = field(limitLabel(k), h("input", { type: "number", step: "any", value: limitShown(k, rig.lab_limits?.[k.key]), placeholder: limitShown(k, rig.hard_limits?.[k.key]) }), { name: `limits.${k.key}` });
+    return [k, f];
   });
   const form = h("form", { class: "lab-limits", "data-rig": rig.name }, ...inputs.map(([, f]) => f.wrap),
     h("button", { type: "submit" }, `Save limits of ${rig.name}`), " ",
@@ -152,13 +205,13 @@ function labLimitsForm(rig) {
   form.addEventListener("submit", async (ev) => {
     ev.preventDefault();
     const limits = {};
-    for (const [key, f] of inputs) if (f.input.value !== "") limits[key] = Number(f.input.value);
+    for (const [k, f] of inputs) if (f.input.value !== "") limits[k.key] = limitSI(k, f.input.value);
     try {
       await api.put(`/rigs/${encodeURIComponent(rig.name)}/limits`, { limits });
       toast(`lab limits of ${rig.name} saved`);
       drawRigs(); drawAudit();
     } catch (e) {
-      showFieldErrors(form, e.status === 422 ? e.fieldErrors() : { [`limits.${LIMIT_FIELDS[0][0]}`]: e.message });
+      showFieldErrors(form, e.status === 422 ? e.fieldErrors() : { [`limits.${keys[0].key}`]: e.message });
     }
   });
   return h("details", { class: "rig" }, h("summary", {}, `${rig.name}${rig.updated_by ? ` — set by ${rig.updated_by}` : ""}`), form);
@@ -175,13 +228,31 @@ function auditFilter() {
   return h("div", { class: "toolbar" }, act.wrap);
 }
 
+/** An audit entry's detail as "key: value" lines (nested objects flattened as a.b), not raw JSON. */
+export function auditDetail(detail) {
+  const lines = [];
+  const walk = (obj, prefix) => {
+    for (const [k, v] of Object.entries(obj || {})) {
+      const key = prefix ? `${prefix}.${k}` : k;
+      if (v && typeof v === "object" && !Array.isArray(v) && Object.keys(v).length) walk(v, key);
+      else lines.push([key, Array.isArray(v) ? v.join(", ") || "—" : v === null || v === "" ? "—" : typeof v === "object" ? "—" : String(v)]);
+    }
+  };
+  walk(detail, "");
+  if (!lines.length) return h("span", { class: "muted" }, "—");
+  return h("dl", { class: "kv audit-detail" }, lines.map(([k, v]) => {
+    const lk = k.startsWith("limits.") ? meta().limit_keys.find((x) => x.key === k.slice(7)) : null;
+    return [h("dt", {}, lk ? limitLabel(lk) : k.replaceAll("_", " ")), h("dd", {}, lk && v !== "—" ? fmt(limitShown(lk, Number(v)), 4) : v)];
+  }));
+}
+
 async function drawAudit() {
   const res = await api.get("/audit", { limit: 50, skip: auditState.skip, action: auditState.action });
   const { data, count } = api.listOf(res);
   els.audit.replaceChildren(h("div", { class: "table-wrap" }, h("table", { id: "audit-table" },
     h("thead", {}, h("tr", {}, h("th", {}, "when"), h("th", {}, "who"), h("th", {}, "action"), h("th", {}, "target"), h("th", {}, "detail"))),
     h("tbody", {}, data.map((a) => h("tr", {}, h("td", {}, fmtTime(a.at)), h("td", {}, a.actor), h("td", {}, a.action), h("td", {}, a.target),
-      h("td", {}, h("code", {}, JSON.stringify(a.detail)))))))),
+      h("td", {}, auditDetail(a.detail))))))),
   h("div", { class: "toolbar" },
     h("button", { type: "button", disabled: auditState.skip === 0, onclick: () => { auditState.skip = Math.max(0, auditState.skip - 50); drawAudit(); } }, "‹ newer"),
     h("span", { class: "muted" }, `${count ? auditState.skip + 1 : 0}–${auditState.skip + data.length} of ${count}`),

@@ -5,10 +5,13 @@
 // run is final the plots become ordinary Plotly traces with hover (SignalPlots.setData).
 
 import * as api from "../api.js";
-import { fmt, fmtDuration, h, parseTime, select, toast } from "../dom.js";
+import { fmt, fmtDuration, h, select, toast } from "../dom.js";
 import { RingBuffer } from "../ringbuffer.js";
 import { PANELS, SignalPlots } from "../signalplots.js";
-import { subscribe } from "../ws.js";
+import { subscribe, watch as noticeAtEnd } from "../ws.js";
+import { go } from "../main.js";
+import { hasDamper } from "../meta.js";
+import { remainingSeconds, timingCaused, tripText } from "../runfacts.js";
 import { drawTelemetry } from "../telemetry.js";
 import { badge, runLabel } from "./dashboard.js";
 
@@ -45,9 +48,15 @@ export async function render(root, route, session) {
   st = newState();
   const run = await api.get(`/runs/${id}`);
   st.run = run;
-  const panelsWanted = route.query.get("panels") ? route.query.get("panels").split(",") : null;
+  const damper = hasDamper(run.controller);   // uncontrolled: no damper, no actuator tracking
+  const NO_DAMPER_PANELS = ["damper", "hystx", "hystv", "track"];
+  const panelsWanted = route.query.get("panels") ? route.query.get("panels").split(",")
+    : damper ? null : PANELS.map((p) => p.id).filter((p) => !NO_DAMPER_PANELS.includes(p));
 
   const banner = h("div", { id: "live-status", class: "banner info", "aria-live": "polite" }, "connecting…");
+  const bar = h("div", { class: "progress", id: "live-progress", role: "progressbar", "aria-valuemin": 0, "aria-valuemax": 100,
+    "aria-valuenow": 0, "aria-label": "run progress" }, h("div", { style: "width: 0%" }));
+  const after = h("div", { id: "live-after" });   // a trip's explanation, re-run
   const stats = h("dl", { class: "kv", id: "live-stats" });
   const winSel = select([["5", "last 5 s"], ["10", "last 10 s"], ["20", "last 20 s"], ["full", "full history"]], "10");
   winSel.id = "window-select";
@@ -71,14 +80,16 @@ export async function render(root, route, session) {
   const teleText = h("div", { class: "muted", id: "telemetry-text" }, "Timing telemetry appears here when the engine reports it.");
   root.append(
     h("h1", {}, "Live: ", runLabel(run), " ", h("span", { id: "live-badge" }, badge(run.state))),
-    banner,
+    banner, bar, after,
     h("div", { class: "toolbar" }, h("label", { for: "window-select" }, "Show"), winSel, abortBtn,
       h("a", { class: "button", href: `#/runs/${id}` }, "Run detail")),
     stats, plotRoot,
     h("section", { class: "card" }, h("h2", {}, "Timing telemetry"), teleText, teleDiv));
   st.plots = new SignalPlots(plotRoot, { panels: panelsWanted || PANELS.map((p) => p.id), maxPoints: MAX_POINTS, onlyVisible: true });
   if (!["completed", "failed", "aborted", "cancelled"].includes(run.state)) st.plots.startLive();
-  st.els = { banner, stats, teleDiv, teleText, abortBtn, badge: root.querySelector("#live-badge") };
+  st.els = { banner, bar, after, stats, teleDiv, teleText, abortBtn, badge: root.querySelector("#live-badge") };
+  st.damper = damper;
+  st.canOperate = session.hasRole("operator");
   // measuring hooks (tests, benchmarks/bench_frontend.py): a "frame" is a render tick in which
   // every due live plot was actually redrawn (canvas stroked; synchronous, painted this frame)
   window.__qftlab.live = {
@@ -90,6 +101,8 @@ export async function render(root, route, session) {
     get live() { return !!(st && st.plots && st.plots.live); },
     get state() { return st && st.status ? st.status.state : null; },
     get reason() { return st && st.status ? st.status.reason : null; },
+    // opened mid-run: when the first rows came (ms after the page opened) and which row they began at
+    get firstRows() { return st && st.firstRows ? { ...st.firstRows } : null; },
     resetCounters() {
       if (!st) return;
       Object.assign(st, { drawn: 0, partial: 0, dataFrames: 0, ticks: 0, rafs: 0, drawMs: 0, t0: performance.now() });
@@ -104,9 +117,11 @@ export async function render(root, route, session) {
         relayouts: st.plots ? st.plots.relayouts || 0 : 0, relayoutMs: st.plots ? st.plots.relayoutMs || 0 : 0 };
     },
   };
-  drawStatus({ state: run.state, progress: run.progress, step: run.step, n_steps: run.n_steps, reason: run.reason });
+  drawStatus({ state: run.state, progress: run.progress, step: run.step, n_steps: run.n_steps, reason: run.reason, trip_step: run.trip_step });
+  drawAfter(st, run);
   const mine = st;
   st.unsub = subscribe(id, (msg) => onMessage(mine, msg));
+  if (["queued", "running"].includes(run.state)) noticeAtEnd(id);   // a browser notice when it ends
   st.raf = requestAnimationFrame((t) => frame(mine, t));
 }
 
@@ -123,8 +138,10 @@ function onMessage(s, msg) {
     drawStatus({ ...(s.status || {}), state: msg.state, reason: msg.reason ?? s.status?.reason ?? null });
     api.get(`/runs/${s.run.id}`).then((r) => {
       if (s !== st) return;
+      s.run = r;
       drawStatus({ state: r.state, progress: r.progress, step: r.step, n_steps: r.n_steps, reason: r.reason, trip_step: r.trip_step });
       if (r.telemetry) drawTelemetry(s.els.teleDiv, s.els.teleText, r.telemetry);
+      drawAfter(s, r);
     }).catch(() => {});
   } else if (msg.type === "closed") {
     drawStatus({ ...(s.status || {}), state: s.status?.state || "unknown", reason: `live stream refused (${msg.code}${msg.reason ? `: ${msg.reason}` : ""})` });
@@ -132,6 +149,7 @@ function onMessage(s, msg) {
 }
 
 function addSamples(s, msg) {
+  if (!s.firstRows && msg.data.length) s.firstRows = { ms: performance.now() - s.t0, start: msg.start, rows: msg.data.length };
   if (!s.buf) s.buf = new RingBuffer([...msg.channels, "err"], CAPACITY);
   const dec = msg.decimation || 1;
   const idx = s.buf.index;
@@ -181,11 +199,65 @@ function drawStatus(msg) {
   const final = ["completed", "failed", "aborted", "cancelled"].includes(m.state);
   const cls = m.state === "completed" ? "ok" : final ? "error" : "info";
   const text = `${m.state}${m.state === "running" || m.state === "queued" ? ` — ${pct} % (step ${m.step ?? 0} of ${m.n_steps ?? "?"})` : ""}` +
-    (m.reason ? ` — reason: ${m.reason}` : "") + (m.trip_step != null ? ` (at step ${m.trip_step})` : "");
+    (m.reason ? ` — ${tripText(m.reason, m.trip_step, st.run?.spec?.dt)}` : "");
   st.els.banner.className = `banner ${cls}`;
   st.els.banner.textContent = text;
   st.els.badge.replaceChildren(badge(m.state));
-  if (st.els.abortBtn) st.els.abortBtn.disabled = final || m.state === "queued";
+  drawBar(st, m.state === "completed" ? 1 : m.progress || 0, final);
+  st.els.bar.hidden = final && m.state !== "completed";
+  if (st.els.abortBtn) {
+    st.els.abortBtn.disabled = m.state === "queued";
+    st.els.abortBtn.hidden = final;   // nothing to abort after the end
+  }
+}
+
+/** After a failed or aborted end: the re-run button and, when the timing caused it, a hint. */
+function drawAfter(s, run) {
+  if (s !== st) return;
+  const bad = ["failed", "aborted"].includes(run.state);
+  if (!bad) {
+    s.els.after.replaceChildren();
+    return;
+  }
+  const tel = run.telemetry || {};
+  const facts = [
+    tel.measurement_timeout_steps != null ? `the measurement timeout is ${tel.measurement_timeout_steps} step${tel.measurement_timeout_steps === 1 ? "" : "s"}${tel.measurement_timeout_ms != null ? ` (${fmt(tel.measurement_timeout_ms)} ms)` : ""}` : "",
+    tel.missed_deadlines ? `${tel.missed_deadlines} of ${tel.steps ?? "?"} steps missed their deadline` : "",
+  ].filter(Boolean);
+  const hint = timingCaused(run)
+    ? h("p", { class: "warn", id: "timing-hint" }, "The host's timing caused this, not the structure: the rig's reply did not come in time",
+      facts.length ? ` (${facts.join("; ")})` : "",
+      ". A re-run on a quieter machine usually completes; a longer measurement timeout (a limit override) tolerates late replies.")
+    : null;
+  const rerun = s.canOperate ? h("button", { type: "button", id: "rerun-live", class: "primary", onclick: async (ev) => {
+    ev.target.disabled = true;
+    try {
+      const out = await api.post(`/runs/${run.id}/rerun`, {});
+      toast(`Queued run #${out.run_id}.`, "info");
+      go(`#/live/${out.run_id}`);
+    } catch (e) {
+      ev.target.disabled = false;
+      toast(`Re-run refused: ${e.message}`);
+    }
+  } }, "Re-run") : null;
+  s.els.after.replaceChildren(h("div", { class: "toolbar" }, rerun, hint));
+}
+
+/** The progress bar at fraction ``p`` (it only moves forward while running, unless ``force``). */
+function drawBar(s, p, force = false) {
+  p = Math.max(0, Math.min(1, p));
+  if (!force && p <= (s.barAt || 0)) return;
+  s.barAt = p;
+  s.els.bar.firstChild.style.width = `${(100 * p).toFixed(1)}%`;
+  s.els.bar.setAttribute("aria-valuenow", Math.round(100 * p));
+}
+
+/** Remember (time, step) while running: the remaining time comes from the steps still to go. */
+function noteStep(s, m) {
+  if (m.state !== "running" || m.step == null) return;
+  const now = performance.now();
+  if (!s.steps0 || m.step < s.steps0.step) s.steps0 = { t: now, step: m.step };
+  s.stepsNow = { t: now, step: m.step };
 }
 
 function frame(s, now) {
@@ -261,13 +333,19 @@ function drawStats(s) {
   const rms = s.err.n ? Math.sqrt(s.err.sq / s.err.n) : null;
   const rel = rms !== null && s.err.ref > 0 ? (100 * rms) / s.err.ref : null;
   const rowsPerStep = m.n_steps ? m.n_steps : null;
+  // the newest row received is a fresher step than the last status (heartbeats come every ~1 s)
+  const step = Math.max(m.step || 0, b.lastRow + 1);
+  noteStep(s, { ...m, step });
+  const left = s.ended ? null : remainingSeconds(s.run, { ...m, step }, s.steps0, s.stepsNow);
+  if (m.state === "running" && m.n_steps) drawBar(s, step / m.n_steps);
   s.els.stats.replaceChildren(
     h("dt", {}, "record time"), h("dd", {}, `${fmt(tNow, 4)} s`),
     h("dt", {}, "samples received"), h("dd", {}, `${b.total}${rowsPerStep ? ` (display-decimated, ${m.n_steps} steps in all)` : ""}`),
-    h("dt", {}, "tracking error RMS"), h("dd", { id: "tracking-rms" }, rms === null ? "—" : `${fmt(rms * 1000, 3)} mm (${fmt(rel, 3)} % of peak desired)`),
-    h("dt", {}, "tracking error peak"), h("dd", {}, s.err.n ? `${fmt(s.err.peak * 1000, 3)} mm` : "—"),
+    ...(s.damper ? [
+      h("dt", {}, "tracking error RMS"), h("dd", { id: "tracking-rms" }, rms === null ? "—" : `${fmt(rms * 1000, 3)} mm (${fmt(rel, 3)} % of peak desired)`),
+      h("dt", {}, "tracking error peak"), h("dd", {}, s.err.n ? `${fmt(s.err.peak * 1000, 3)} mm` : "—")] : []),
     h("dt", {}, "redraw rate"), h("dd", { id: "redraw-rate" }, `${fmt((1000 * s.drawn) / (performance.now() - s.t0), 3)} fps (full frames since the page opened)`),
-    h("dt", {}, "remaining"), h("dd", {}, !s.ended && m.state === "running" && m.progress > 0 && s.run.started_at ? fmtDuration(((Date.now() - parseTime(s.run.started_at)) / 1000) * (1 - m.progress) / m.progress) : "—"),
+    h("dt", {}, "remaining"), h("dd", { id: "live-remaining" }, left === null ? "—" : fmtDuration(left)),
   );
 }
 

@@ -9,11 +9,11 @@ import secrets
 import numpy as np
 import pytest
 
-from rt_engine.engine import predict, prepare_run
-from rt_engine.model.ground_motion import load_record
-from rt_engine.params import SimulationParams
+from rt_engine.core.model.ground_motion import load_record
+from rt_engine.core.params import SimulationParams
+from rt_engine.core.safety import EnvelopeError, Limits, envelope_peaks
+from rt_engine.engine.executor import predict, prepare_run
 from rt_engine.rigs.base import Rig
-from rt_engine.safety import EnvelopeError, Limits, envelope_peaks
 
 CHECK = "/api/v1/experiments/check"
 PEAK_KEYS = ("stroke_m", "force_n", "velocity_mps", "voltage_max", "drift_m")
@@ -131,11 +131,13 @@ def test_lab_limits_tighter_than_the_spec_are_used(client, admin, viewer, hw):
     assert v["ok"] is True and v["limits"]["stroke_m"] == 5e-3
 
 
-def test_the_rigs_hard_limits_bound_everything(client, viewer, engine_headers):
+def test_the_rigs_hard_limits_bound_everything(client, admin, viewer):
     # two engines advertise the rig: the tighter hard force limit of the two holds; a limit only
     # one advertises is that one's (even looser than the default); the rest are the defaults
-    for adv in ({"force_n": 3000, "stroke_m": 0.05, "warp": 1}, {"force_n": 800, "drift_m": -1}):
-        r = client.post("/api/v1/engine/register", headers=engine_headers, json={
+    # (a bad value such as drift_m -1 is refused at registration: test_engine_identity.py)
+    for adv in ({"force_n": 3000, "stroke_m": 0.05, "warp": 1}, {"force_n": 800}):
+        tok = client.post("/api/v1/engines/tokens", headers=admin, json={}).json()["token"]   # one each
+        r = client.post("/api/v1/engine/register", headers={"Authorization": f"Bearer {tok}"}, json={
             "name": f"hw-{secrets.token_hex(3)}",
             "rigs": [{"name": HW, "kind": "network", "hardware": True, "limits": adv}]})
         assert r.status_code == 200, r.text

@@ -1,5 +1,7 @@
 """Schemathesis against the OpenAPI schema: generated requests to every operation (as an admin,
-or an engine for the engine API) never get a 5xx. At least 1000 requests in total."""
+or an engine for the engine API) never get a 5xx, and every answer is one the schema documents:
+its status code, content type and body (the 422 body, the 401/403/404/409 answers; issue 11).
+At least 1000 requests in total."""
 
 from __future__ import annotations
 
@@ -9,7 +11,12 @@ import tempfile
 import pytest
 import schemathesis
 from hypothesis import HealthCheck, settings
-from schemathesis.checks import not_a_server_error
+from schemathesis.checks import (
+    content_type_conformance,
+    not_a_server_error,
+    response_schema_conformance,
+    status_code_conformance,
+)
 from sqlalchemy import update
 
 from backend.core.config import Settings
@@ -64,7 +71,8 @@ def test_no_server_errors(case, st_app):
     CALLS["n"] += 1
     CALLS["ops"].add((case.method, case.path))
     case.headers = {**(case.headers or {}), **_headers(st_app, case.path)}
-    case.call_and_validate(checks=[not_a_server_error])
+    case.call_and_validate(checks=[not_a_server_error, status_code_conformance, content_type_conformance,
+                                   response_schema_conformance])
 
 
 def test_enough_requests_were_generated(st_app):

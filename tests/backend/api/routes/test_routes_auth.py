@@ -11,6 +11,10 @@ from fastapi.routing import APIRoute
 MUTATING = {"POST", "PUT", "PATCH", "DELETE"}
 PUBLIC_MUTATIONS = {"/api/v1/auth/token"}            # login itself
 VIEWER_MUTATIONS = {"/api/v1/auth/logout", "/api/v1/experiments/check"}   # own token; a check stores nothing
+# any signed-in user, but never an engine token: a user's own webhooks; a design export only
+# formats the controller it is given
+USER_MUTATIONS = {"/api/v1/designs/export", "/api/v1/webhooks", "/api/v1/webhooks/{hook_id}",
+                  "/api/v1/webhooks/{hook_id}/test"}
 
 
 def _routes(app):
@@ -68,8 +72,9 @@ def test_every_mutating_route_refuses_anonymous_and_viewer(client, app, viewer, 
         assert r.status_code == 401, (method, path, r.status_code)
         if path in VIEWER_MUTATIONS:
             continue
-        r = client.request(method, url, headers=viewer, json={})
-        assert r.status_code in (401, 403), (method, path, r.status_code)
+        if path not in USER_MUTATIONS:
+            r = client.request(method, url, headers=viewer, json={})
+            assert r.status_code in (401, 403), (method, path, r.status_code)
         if not path.startswith("/api/v1/engine/"):
             r = client.request(method, url, headers=engine_headers, json={})
             assert r.status_code == 403, (method, path, r.status_code)
@@ -144,3 +149,48 @@ def test_mutations_are_audited(client, admin, operator):
     assert {"user.create", "experiment.create", "auth.login"} <= actions
     exp = next(e for e in r["data"] if e["action"] == "experiment.create")
     assert exp["actor"].startswith("user:operator") and exp["at"]
+
+
+def test_login_failure_costs_the_same_for_unknown_users(client, app, monkeypatch):
+    """Issue 11: user names were enumerable by timing (279 ms vs 10 ms): a known user's wrong
+    password ran scrypt, an unknown user's did not. Now both hash once, with the same cost."""
+    import hashlib
+
+    calls = []
+    real = hashlib.scrypt
+
+    def counting(*a, **kw):
+        calls.append(kw.get("n"))
+        return real(*a, **kw)
+
+    monkeypatch.setattr(hashlib, "scrypt", counting)
+    r = client.post("/api/v1/auth/token", data={"username": "admin", "password": "wrong-one"})
+    assert r.status_code == 401
+    known = list(calls)
+    calls.clear()
+    r = client.post("/api/v1/auth/token", data={"username": "nobody-here", "password": "wrong-one"})
+    unknown = list(calls)
+    assert known == [app.state.settings.SCRYPT_N] and unknown == known
+    assert r.status_code == 401 and r.json() == client.post(
+        "/api/v1/auth/token", data={"username": "admin", "password": "x"}).json()   # same answer
+
+
+def test_login_is_rate_limited_per_user_and_per_address(client, app):
+    """Issue 11: repeated failures for one user (from anywhere), or from one address (for any
+    user), get 429 with Retry-After -- even with the right password -- until the window passes."""
+    s = app.state.settings
+    for _ in range(s.LOGIN_MAX_FAILURES_PER_USER):
+        r = client.post("/api/v1/auth/token", data={"username": "admin", "password": "no"})
+        assert r.status_code == 401
+    r = client.post("/api/v1/auth/token", data={"username": "admin", "password": "admin-pass-123"})
+    assert r.status_code == 429 and int(r.headers["Retry-After"]) >= 1 and "admin" in r.json()["detail"]
+    # per address: many user names from this client
+    for k in range(s.LOGIN_MAX_FAILURES_PER_ADDRESS):
+        r = client.post("/api/v1/auth/token", data={"username": f"guess{k}", "password": "no"})
+        assert r.status_code in (401, 429)
+    r = client.post("/api/v1/auth/token", data={"username": "someone-else", "password": "no"})
+    assert r.status_code == 429 and "address" in r.json()["detail"]
+    # the window passes (the throttle's clock is injectable)
+    app.state.login_throttle.clock = lambda: 10**9
+    assert client.post("/api/v1/auth/token", data={"username": "admin", "password": "admin-pass-123"}
+                       ).status_code == 200

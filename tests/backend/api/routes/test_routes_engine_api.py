@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from bt_utils import queue, rows, run_to_running, send
 
-from rt_engine.channels import CHANNEL_NAMES, N_CHANNELS
+from rt_engine.core.channels import CHANNEL_NAMES, N_CHANNELS
 
 
 def test_claim_nothing_is_204(client, engine_headers, engine_id):
@@ -174,3 +174,32 @@ def test_engines_listed_with_state_and_rigs(client, viewer, engine_id):
     eng = next(e for e in r["data"] if e["id"] == engine_id)
     assert eng["state"] == "online" and {x["name"] for x in eng["rigs"]} == {"virtual", "shake-table"}
     assert len(CHANNEL_NAMES) == N_CHANNELS
+
+
+def _finish(client, engine_headers, rid, **body):
+    return client.post(f"/api/v1/engine/runs/{rid}/finish", headers=engine_headers,
+                       json={"n_samples": 0, **body})
+
+
+def test_finish_records_the_fail_cause(client, operator, engine_headers, engine_id):
+    """A failed run says why, for code (``fail_cause``), next to the reason for people; an engine
+    that does not say is an engine error; only a failed run has a cause."""
+    got = {}
+    for body in ({"state": "failed", "reason": "refused: stroke", "fail_cause": "engine_refused"},
+                 {"state": "failed", "reason": "loop process died (signal 9)", "fail_cause": "loop_died"},
+                 {"state": "failed", "reason": "RuntimeError: x"},
+                 {"state": "completed"}):
+        queue(client, operator)
+        rid = run_to_running(client, engine_headers, engine_id)
+        assert _finish(client, engine_headers, rid, **body).status_code == 200
+        got[rid] = client.get(f"/api/v1/runs/{rid}", headers=operator).json()["fail_cause"]
+    assert list(got.values()) == ["engine_refused", "loop_died", "engine_error", None]
+    listed = client.get("/api/v1/runs", headers=operator).json()["data"]
+    assert {r["id"]: r["fail_cause"] for r in listed} == got
+    queue(client, operator)
+    rid = run_to_running(client, engine_headers, engine_id)
+    r = _finish(client, engine_headers, rid, state="completed", fail_cause="engine_error")
+    assert r.status_code == 422 and r.json()["errors"][0]["loc"] == ["body", "fail_cause"]
+    r = _finish(client, engine_headers, rid, state="failed", fail_cause="engine_lost")   # the backend's own
+    assert r.status_code == 422 and r.json()["errors"][0]["loc"] == ["body", "fail_cause"]
+    assert client.get(f"/api/v1/runs/{rid}", headers=operator).json()["state"] == "running"

@@ -17,7 +17,7 @@ def test_one_spec_queues_one_run_with_the_full_spec(client, operator):
     assert run["spec"]["scale"] == 0.3 and run["spec"]["dt"] == 2.5e-4
     assert run["spec"]["law"] == {"sc": 175.1, "feedback_sign": -1, "coupling": True}
     assert run["spec"]["realism"]["adc_bits"] is None and run["spec"]["rig"] == "virtual"
-    from rt_engine.engine import SPEC_KEYS
+    from rt_engine.engine.executor import SPEC_KEYS
 
     assert set(run["spec"]) <= SPEC_KEYS    # the engine refuses unknown spec fields
 
@@ -42,6 +42,10 @@ def test_batch_is_records_times_controllers(client, operator):
     ({"dt": 1e-3}, ["body", "dt"], "stability"),
     ({"dt": 0.1}, ["body", "dt"], "less than or equal"),
     ({"duration": 601}, ["body", "duration"], "less than or equal"),
+    # issue 11: dt = 1e-12 was queued and the engine died allocating 7.28 TiB
+    ({"dt": 1e-12}, ["body", "dt"], "steps"),
+    ({"dt": 1e-12, "duration": 10}, ["body", "duration"], "dt"),
+    ({"dt": 1e-5, "duration": 600}, ["body", "duration"], "MiB"),
     ({"controller": "pid"}, ["body", "controller"], "clipped-qft"),
     ({"record": "atlantis"}, ["body", "record"], "unknown record"),
     ({"rig": "moon-rig"}, ["body", "rig"], "unknown rig"),
@@ -83,6 +87,10 @@ def test_non_json_body_is_422(client, operator):
     r = client.post("/api/v1/experiments", headers={**operator, "Content-Type": "application/json"},
                     content=b"{not json")
     assert r.status_code == 422
+    # not even text (found by schemathesis: FastAPI answered 400, undocumented): 422 naming the body
+    r = client.post("/api/v1/experiments", headers={**operator, "Content-Type": "application/json"},
+                    content=b'{"record": "\xff\xfe"}')
+    assert r.status_code == 422 and r.json()["errors"][0]["loc"] == ["body"]
 
 
 def test_get_experiment(client, operator):
@@ -90,3 +98,39 @@ def test_get_experiment(client, operator):
     got = client.get(f"/api/v1/experiments/{r.json()['id']}", headers=operator).json()
     assert got == r.json()
     assert client.get("/api/v1/experiments/9999", headers=operator).status_code == 404
+
+
+CORE_BAD = [   # specs the core refuses: the 422 says exactly what the core's error says, where
+    {"scale": 0}, {"dt": 1e-3}, {"duration": 601}, {"controller": "pid"}, {"mode": "slow"},
+    {"law": {"feedback_sign": 2}}, {"law": {"vmax": 3}}, {"realism": {"adc_bits": 1}},
+    {"limits": {"stroke_m": -1}}, {"limits": {"warp": 1}},
+    {"controller_tf": {"gain": 1, "poles": [[-1, "x"]]}},
+    {"controller_tf": {"gain": 1}, "controller": "passive-on"},
+    {"scale": -1, "dt": 0.05, "limits": {"force_n": "lots"}},
+]
+
+
+@pytest.mark.parametrize("body", CORE_BAD, ids=lambda b: str(b)[:40])
+@pytest.mark.parametrize("path", ["/api/v1/experiments", "/api/v1/experiments/check"])
+def test_the_422_locations_are_the_core_errors_own(client, operator, body, path):
+    from rt_engine.core.runspec import RunSpec, SpecError
+
+    with pytest.raises(SpecError) as core:
+        RunSpec.from_dict(body)
+    r = client.post(path, headers=operator, json={"record": "elcentro", **body})
+    assert r.status_code == 422, r.text
+    got = [(e["loc"], e["msg"]) for e in r.json()["errors"]]
+    assert got == [(["body", *e.loc], e.msg) for e in core.value.errors]
+    assert all(e["type"] == "value_error" for e in r.json()["errors"])
+
+
+def test_a_batch_controller_is_checked_by_the_core_at_its_index(client, operator):
+    r = _post(client, operator, batch={"controllers": ["passive-on", "lqr"]})
+    assert r.status_code == 422, r.text
+    assert [e["loc"] for e in r.json()["errors"]] == [["body", "batch", "controllers", 1]]
+    assert "unknown 'lqr'" in r.json()["detail"]
+
+
+def test_design_and_controller_tf_together_are_refused(client, operator):
+    r = _post(client, operator, design_id=1, controller_tf={"gain": 1.0})
+    assert r.status_code == 422 and r.json()["errors"][0]["loc"] == ["body", "design_id"], r.text

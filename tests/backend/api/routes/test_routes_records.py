@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 from bt_utils import queue, sqlite_db
 
-from rt_engine.model.ground_motion import BUILTIN_RECORDS, DATA_DIR
+from rt_engine.core.model.ground_motion import BUILTIN_RECORDS, DATA_DIR
 
 
 @pytest.fixture

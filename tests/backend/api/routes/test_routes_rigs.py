@@ -70,3 +70,36 @@ def test_only_admins_set_limits(client, operator, viewer):
     for h in (operator, viewer, {}):
         r = client.put("/api/v1/rigs/virtual/limits", headers=h, json={"limits": {"force_n": 1000}})
         assert r.status_code in (401, 403)
+
+
+def test_one_merge_serves_the_claim_the_check_and_the_rigs_list(client, admin, operator, engine_headers,
+                                                                 engine_id):
+    import backend.crud.experiments
+    import backend.crud.rigs
+    from rt_engine.core.safety import tightest_limits
+
+    # the backend has no merge of its own: it calls the core's
+    assert backend.crud.rigs.tightest_limits is tightest_limits
+    assert backend.crud.experiments.tightest_limits is tightest_limits
+    assert not hasattr(backend.crud.rigs, "tighter_limits")
+    lab = {"stroke_m": 0.008, "force_n": 2500, "voltage_min": 0.5}
+    spec_limits = {"stroke_m": 0.012, "force_n": 2000, "drift_m": 0.05, "voltage_min": 0.2}
+    assert client.put("/api/v1/rigs/virtual/limits", headers=admin, json={"limits": lab}).status_code == 200
+    rig = {x["name"]: x for x in client.get("/api/v1/rigs", headers=operator).json()["data"]}["virtual"]
+    # GET /rigs: the ceilings the form shows = the hard limits tightened by the lab's
+    assert rig["effective_limits"] == tightest_limits(rig["hard_limits"], lab)
+    assert rig["effective_limits"]["stroke_m"] == 0.008 and rig["effective_limits"]["voltage_min"] == 0.5
+    # the check: hard, lab and the spec's own, all tightened together
+    v = client.post("/api/v1/experiments/check", headers=operator,
+                    json={"duration": 0.5, "limits": spec_limits}).json()
+    assert v["limits"] == tightest_limits(rig["hard_limits"], lab, spec_limits)
+    # the claim: the spec's tightened by the lab's (the engine applies the hard ones)
+    queue(client, operator, limits=spec_limits)
+    claimed = client.post("/api/v1/engine/claim", headers=engine_headers,
+                          json={"engine_id": engine_id}).json()
+    assert claimed["spec"]["limits"] == tightest_limits(spec_limits, lab)
+
+
+def test_a_rig_with_no_lab_limits_has_its_hard_limits_as_ceilings(client, viewer, engine_id):
+    for r in client.get("/api/v1/rigs", headers=viewer).json()["data"]:
+        assert r["effective_limits"] == r["hard_limits"]

@@ -63,3 +63,29 @@ def test_reorder_changes_claim_order(client, operator, engine_headers, engine_id
     assert client.post(f"/api/v1/runs/{a}/reorder", headers=operator, json={"priority": 1}).status_code == 409
     assert client.post(f"/api/v1/runs/{a}/reorder", headers=operator,
                        json={"priority": 10**6}).status_code == 422
+
+
+def test_signals_of_a_run_with_non_finite_rows_are_null_not_500(client, operator, engine_headers,
+                                                                engine_id):
+    """Issue 11: a run that diverged holds NaN/inf rows; GET /signals answered 500 (JSON has no
+    NaN). Now non-finite values are null, finite ones exact; the CSV writes them as nan/inf."""
+    import numpy as np
+    from bt_utils import rows
+
+    queue(client, operator)
+    rid = run_to_running(client, engine_headers, engine_id)
+    a = rows(0, 20)
+    a[5, 2], a[6, 3], a[7, 4] = np.nan, np.inf, -np.inf
+    r = client.post(f"/api/v1/engine/runs/{rid}/samples?start=0",
+                    headers={**engine_headers, "Content-Type": "application/octet-stream"},
+                    content=a.astype("<f8").tobytes())
+    assert r.status_code == 200
+    r = client.get(f"/api/v1/runs/{rid}/signals", headers=operator)
+    assert r.status_code == 200, r.text
+    data = r.json()["data"]
+    assert len(data) == 20 and data[5][2] is None and data[6][3] is None and data[7][4] is None
+    assert data[4] == a[4].tolist() and data[5][1] == a[5, 1]
+    r = client.get(f"/api/v1/runs/{rid}/signals", headers=operator, params={"channels": "t,x1"})
+    assert r.status_code == 200 and len(r.json()["data"][0]) == 2
+    lines = client.get(f"/api/v1/runs/{rid}/signals.csv", headers=operator).text.splitlines()
+    assert len(lines) == 21 and "nan" in lines[6] and "inf" in lines[7]

@@ -6,7 +6,7 @@ import pytest
 from bt_utils import queue, rows, run_to_running, send, sqlite_db
 from starlette.websockets import WebSocketDisconnect
 
-from rt_engine.channels import CHANNEL_NAMES
+from rt_engine.core.channels import CHANNEL_NAMES
 
 
 @pytest.fixture

@@ -1,0 +1,1 @@
+"""The engine proper: executor, paced loop process, worker, backend client, spill/resume."""
