@@ -38,8 +38,14 @@ class Service:
     """backend (``qftlab serve --no-engine``) + rig emulator + engine, as real processes (each a
     :class:`support.procs.Proc`: ``svc.engine.text()`` is its output so far)."""
 
-    def __init__(self, home: Path, heartbeat_timeout: float = 5.0, database_url: str | None = None):
+    def __init__(self, home: Path, heartbeat_timeout: float = 5.0, database_url: str | None = None,
+                 lab_timing: bool = False):
         self.home = home
+        # The lab's own timing (a 10 ms rig watchdog, a 10-step measurement timeout) trips a run
+        # at the first 5 ms stall of a loaded CI box: a real safety outcome, but not what these
+        # tests are about (the service's logic). They get a tolerant rig unless asked
+        # (``lab_timing=True``); the timing itself is tested by tests/engine and benchmarks/.
+        self.lab_timing = lab_timing
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         self.env = {**os.environ, "QFTLAB_HOME": str(home), "FIRST_ADMIN_PASSWORD": ADMIN_PW,
@@ -71,14 +77,16 @@ class Service:
 
     def start_engine(self, name="e2e-engine"):
         rig_port = free_port(socket.SOCK_DGRAM)
-        self.emulator = self._spawn(["rig-emulator", "--port", str(rig_port)])
+        timing = [] if self.lab_timing else ["--watchdog-ms", "3000"]
+        self.emulator = self._spawn(["rig-emulator", "--port", str(rig_port), *timing])
         self.emulator.wait_line("rig-emulator listening on", 180)
         tok = self.http.post("/engines/tokens", headers=self.headers, json={"name": name})
         tok.raise_for_status()
         token_file = self.home / "engine-token"
         token_file.write_text(tok.json()["token"] + "\n")
         self.engine = self._spawn(["engine", "--backend", self.url, "--token-file", str(token_file),
-                                   "--name", name, "--rig", f"virtual,emulator=network:127.0.0.1:{rig_port}",
+                                   "--name", name, "--rig", f"virtual,emulator=network:127.0.0.1:{rig_port}"
+                                   + ("" if self.lab_timing else "+timeout_steps=4000"),
                                    "--work-dir", str(self.home / "engine")])
         self.engine.wait_line("engine registered as", 180)
 

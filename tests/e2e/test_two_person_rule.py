@@ -54,7 +54,7 @@ def test_a_hardware_run_waits_for_a_second_operator(tmp_path, database_url):
         assert r.status_code == 200, r.text
         run = wait_for(lambda: (x := svc.run(run_id))["state"] not in ("queued", "running") and x, 180,
                        lambda: f"the approved run to finish\n{svc.engine.text()[-2000:]}")
-        assert run["state"] == "completed", run
+        assert run["state"] == "completed", (run.get("reason"), svc.engine.text()[-3000:])
         assert run["approved_by"] is not None and run["stored_until"] == run["n_steps"] + 1
         entries = svc.http.get("/audit", headers=svc.headers, params={"action": "run.approve"}).json()["data"]
         assert any(e["target"] == f"run:{run_id}" and "op-two" in e["actor"] for e in entries), entries
