@@ -13,12 +13,20 @@ from __future__ import annotations
 import asyncio
 import json
 import threading
+import time
 
 __all__ = ["CommandHub", "estop_message"]
 
 
-def estop_message(run_id: int, reason: str | None) -> str:
-    return json.dumps({"type": "estop", "run_id": run_id, "reason": reason or "e-stop"})
+def estop_message(run_id: int, reason: str | None, route_ns: int | None = None) -> str:
+    """The e-stop for one run. ``route_ns`` (when the route that issued it began) and
+    ``pushed_ns`` (now) are ``time.monotonic_ns()`` of this machine: the engine keeps them in the
+    run's e-stop telemetry, so a benchmark can split call -> loop into its hops."""
+    msg = {"type": "estop", "run_id": run_id, "reason": reason or "e-stop",
+           "pushed_ns": time.monotonic_ns()}
+    if route_ns is not None:
+        msg["route_ns"] = route_ns
+    return json.dumps(msg)
 
 
 class CommandHub:
@@ -68,5 +76,6 @@ class CommandHub:
             self.pushed += 1
         return len(chans)
 
-    def push_estop(self, engine_id: int | None, run_id: int, reason: str | None) -> int:
-        return self.push(engine_id, estop_message(run_id, reason))
+    def push_estop(self, engine_id: int | None, run_id: int, reason: str | None,
+                   route_ns: int | None = None) -> int:
+        return self.push(engine_id, estop_message(run_id, reason, route_ns))

@@ -155,10 +155,18 @@ def one_estop(http: httpx.Client, engine: str, rig: str, duration: float = 4.0) 
         print(f"  run {run_id} on {spec['rig']}: {run['state']} ({run['reason']}): not counted", flush=True)
         return None
     ts = est["ts_ns"]
-    return {"call_to_seen_ms": (est["seen_mono_ns"] - t_call) / 1e6,
-            "steps_after_call": max(0, (est["seen_deadline_mono_ns"] - t_call) // ts),
-            "seen_to_safe_steps": est["seen_to_safe_steps"], "http_ms": (t_ret - t_call) / 1e6,
-            "source": est["source"]}
+    out = {"call_to_seen_ms": (est["seen_mono_ns"] - t_call) / 1e6,
+           "steps_after_call": max(0, (est["seen_deadline_mono_ns"] - t_call) // ts),
+           "seen_to_safe_steps": est["seen_to_safe_steps"], "http_ms": (t_ret - t_call) / 1e6,
+           "source": est["source"]}
+    # the hops (command channel only): call -> route began -> pushed -> engine heard -> loop saw
+    route, pushed, heard = (est.get("backend_route_mono_ns"), est.get("backend_pushed_mono_ns"),
+                            est.get("requested_mono_ns"))
+    if route and pushed and heard:
+        out["hops"] = {"call->route": (route - t_call) / 1e6, "route->pushed": (pushed - route) / 1e6,
+                       "pushed->heard": (heard - pushed) / 1e6,
+                       "heard->seen": (est["seen_mono_ns"] - heard) / 1e6}
+    return out
 
 
 def _stats(xs) -> str:
@@ -213,6 +221,13 @@ def main(argv=None) -> int:
         print(f"{e:8} {r:9} {len(rs):3} | " + " | ".join(cols) + f" | {', '.join(s or '?' for s in sources)}")
     print("targets: call->loop-seen <= 20 ms p99, rig safe <= 1 step after the loop saw it "
           "(reply = the old path, --no-command-channel)")
+    hops = ("call->route", "route->pushed", "pushed->heard", "heard->seen")
+    print(f"\nWhere the time goes (command channel, ms): {' | '.join(f'{h:^23}' for h in hops)}")
+    print(f"{'':8} {'rig':9} {'n':>3}   " + " | ".join(["    p50     p99     max"] * 4))
+    for e, r in CASES:
+        hs = [x["hops"] for x in results[(e, r)] if "hops" in x]
+        if hs:
+            print(f"{e:8} {r:9} {len(hs):3}   " + " | ".join(_stats([h[k] for h in hs]) for k in hops))
     return 0
 
 

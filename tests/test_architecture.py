@@ -77,9 +77,15 @@ def _parents(name: str, index: dict[str, Path]) -> list[str]:
     return [".".join(parts[:i]) for i in range(1, len(parts)) if ".".join(parts[:i]) in index]
 
 
-def reach(start: str, index: dict[str, Path]) -> dict[str, str]:
+def import_graph(index: dict[str, Path]) -> dict[str, set[str]]:
+    """Each module's direct imports, each file parsed once (``reach`` walks this graph)."""
+    return {mod: direct_imports(mod, path, index) for mod, path in index.items()}
+
+
+def reach(start: str, index: dict[str, Path], graph: dict[str, set[str]] | None = None) -> dict[str, str]:
     """Every module ``start`` reaches, transitively: reached name -> the first-party module whose
     import statement reached it (for the error message)."""
+    graph = import_graph(index) if graph is None else graph
     seen: dict[str, str] = {}
     todo = [start]
     done: set[str] = set()
@@ -88,7 +94,7 @@ def reach(start: str, index: dict[str, Path]) -> dict[str, str]:
         if mod in done or mod not in index:
             continue
         done.add(mod)
-        for imp in direct_imports(mod, index[mod], index):
+        for imp in graph[mod]:
             for target in [*_parents(imp, index), imp]:
                 seen.setdefault(target, mod)
                 if target in index:
@@ -99,9 +105,10 @@ def reach(start: str, index: dict[str, Path]) -> dict[str, str]:
 def core_violations(root: Path) -> list[str]:
     """Each forbidden module the core reaches, as 'core module -> ... reached X (imported by Y)'."""
     index = module_index(root)
+    graph = import_graph(index)
     bad = []
     for mod in sorted(m for m in index if m == CORE or m.startswith(CORE + ".")):
-        for target, via in reach(mod, index).items():
+        for target, via in reach(mod, index, graph).items():
             top = target.split(".")[0]
             if top in FIRST_PARTY:
                 ok = target == "rt_engine" or target == CORE or target.startswith(CORE + ".")

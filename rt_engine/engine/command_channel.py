@@ -38,15 +38,17 @@ class EstopBoard:
         self._run_id: int | None = None
         self._executor = None
 
-    def estop(self, run_id: int, reason: str, source: str = "command channel") -> bool:
-        """Record the e-stop; True if it went to a running executor now."""
+    def estop(self, run_id: int, reason: str, stamps: dict | None = None,
+              source: str = "command channel") -> bool:
+        """Record the e-stop; True if it went to a running executor now. ``stamps``: the
+        backend's ``route_ns``/``pushed_ns`` from the message (kept in the run's telemetry)."""
         with self._lock:
             self._reasons[run_id] = reason
             while len(self._reasons) > self._keep:
                 self._reasons.popitem(last=False)
             ex = self._executor if self._run_id == run_id else None
             if ex is not None:
-                ex.request_estop(reason, source=source)
+                ex.request_estop(reason, source=source, backend_stamps=stamps)
         return ex is not None
 
     def pending(self, run_id: int) -> str | None:
@@ -75,7 +77,8 @@ class CommandChannel:
     token : str
         The engine token (sent as ``Authorization: Bearer``).
     on_estop : callable
-        Called on the channel's thread with ``(run_id, reason)``; must be quick.
+        Called on the channel's thread with ``(run_id, reason, stamps)``; must be quick
+        (``stamps``: the backend's monotonic-ns ``route_ns``/``pushed_ns``, those it sent).
     log : callable, optional
         Progress lines ("command channel connected", disconnects).
     fifo_priority : int, optional
@@ -235,7 +238,8 @@ class CommandChannel:
         kind = msg.get("type") if isinstance(msg, dict) else None
         if kind == "estop" and isinstance(msg.get("run_id"), int):
             self.estops += 1
-            self.on_estop(msg["run_id"], str(msg.get("reason") or "e-stop"))
+            stamps = {k: msg[k] for k in ("route_ns", "pushed_ns") if isinstance(msg.get(k), int)}
+            self.on_estop(msg["run_id"], str(msg.get("reason") or "e-stop"), stamps)
         elif kind == "hello":
             self.connects += 1
             self.connected.set()

@@ -208,6 +208,7 @@ class RunExecutor:
         self.estop_reason: str | None = None
         self.estop_source: str | None = None
         self.estop_requested_ns: int | None = None
+        self.estop_backend_ns: dict = {}   # the backend's route/push stamps (command channel)
         self.out_dir.mkdir(parents=True, exist_ok=True)
         # the ring is a file: a row in it survives a kill -9 of the engine (loop_process docstring)
         self._shared = SharedBlock(ring_rows, N_CHANNELS, path=self.out_dir / RING_FILE)
@@ -250,7 +251,8 @@ class RunExecutor:
         self._ctl[TAIL] = v
 
     # -- control from other threads ---------------------------------------------------------
-    def request_estop(self, reason: str = "e-stop", source: str | None = None) -> None:
+    def request_estop(self, reason: str = "e-stop", source: str | None = None,
+                      backend_stamps: dict | None = None) -> None:
         """Trip the run at the start of the next loop step (from any thread of the engine, or
         from the loop's own hook). ``source`` says who asked (the telemetry's ``estop.source``:
         "command channel", "samples reply", "heartbeat reply", "signal", ...)."""
@@ -258,6 +260,7 @@ class RunExecutor:
             self.estop_requested_ns = time.monotonic_ns()
             self.estop_reason, self.estop_source = reason, source
             self._ctl[ESTOP] = 1
+            self.estop_backend_ns = dict(backend_stamps or {})
 
     @property
     def progress(self) -> float:
@@ -612,6 +615,13 @@ class RunExecutor:
                "safe_mono_ns": safe or None, "seen_step": self.trip.step + 1, "ts_ns": ts}
         if seen and self.estop_requested_ns:
             out["request_to_seen_ms"] = (seen - self.estop_requested_ns) / 1e6
+        b = self.estop_backend_ns
+        if "route_ns" in b:
+            out["backend_route_mono_ns"] = b["route_ns"]
+        if "pushed_ns" in b:
+            out["backend_pushed_mono_ns"] = b["pushed_ns"]
+            if self.estop_requested_ns:
+                out["pushed_to_heard_ms"] = (self.estop_requested_ns - b["pushed_ns"]) / 1e6
         if seen and safe:
             out["seen_to_safe_steps"] = (safe - seen) / ts
         return out

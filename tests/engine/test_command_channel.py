@@ -62,8 +62,8 @@ class FakeCommands:
                 self.outbox.put(text)   # for the next connection
                 return
 
-    def estop(self, run_id: int, reason: str = "e-stop (user:test)") -> None:
-        self.outbox.put(json.dumps({"type": "estop", "run_id": run_id, "reason": reason}))
+    def estop(self, run_id: int, reason: str = "e-stop (user:test)", **stamps) -> None:
+        self.outbox.put(json.dumps({"type": "estop", "run_id": run_id, "reason": reason, **stamps}))
 
     def drop(self) -> None:
         for ws in self._conns:
@@ -83,7 +83,7 @@ def fake_commands():
 
 def test_estops_are_handed_over_and_the_channel_reconnects(fake_commands):
     got = []
-    ch = CommandChannel(fake_commands.url, "tok", lambda rid, why: got.append((rid, why)),
+    ch = CommandChannel(fake_commands.url, "tok", lambda rid, why, stamps: got.append((rid, why, stamps)),
                         min_backoff_s=0.05, max_backoff_s=0.2).start()
     try:
         assert ch.connected.wait(10)
@@ -91,17 +91,17 @@ def test_estops_are_handed_over_and_the_channel_reconnects(fake_commands):
         t_end = time.monotonic() + 10
         while not got and time.monotonic() < t_end:
             time.sleep(0.005)
-        assert got == [(3, "smoke")]
+        assert got == [(3, "smoke", {})]
         fake_commands.drop()                       # the backend restarts, say
         t_end = time.monotonic() + 10
         while ch.connects < 2 and time.monotonic() < t_end:
             time.sleep(0.01)
         assert ch.connects == 2 and ch.connected.is_set()
-        fake_commands.estop(4)
+        fake_commands.estop(4, pushed_ns=123, route_ns=100, other="x")
         t_end = time.monotonic() + 10
         while len(got) < 2 and time.monotonic() < t_end:
             time.sleep(0.005)
-        assert got[-1][0] == 4
+        assert got[-1] == (4, "e-stop (user:test)", {"pushed_ns": 123, "route_ns": 100})   # stamps only
     finally:
         ch.stop()
     assert not ch._thread.is_alive()
@@ -123,7 +123,7 @@ class _Recorder:
     def __init__(self):
         self.calls = []
 
-    def request_estop(self, reason, source=None):
+    def request_estop(self, reason, source=None, backend_stamps=None):
         self.calls.append((reason, source))
 
 
@@ -161,7 +161,7 @@ def test_a_pushed_estop_stops_the_realtime_run_at_once(fake_backend, fake_comman
             time.sleep(0.01)
         assert fb.stored_until() >= 2000, "the run did not stream"
         t_push = time.monotonic_ns()
-        fake_commands.estop(11, "e-stop (user:op)")
+        fake_commands.estop(11, "e-stop (user:op)", pushed_ns=t_push)
         while 11 not in fb.finished and time.monotonic() < t_end:
             time.sleep(0.01)
     finally:
@@ -173,6 +173,8 @@ def test_a_pushed_estop_stops_the_realtime_run_at_once(fake_backend, fake_comman
     assert est["source"] == "command channel"
     assert 0 < est["request_to_seen_ms"] < 50, est                # word set -> the loop's next step
     assert 0 < est["seen_mono_ns"] - t_push < 500e6, est          # pushed -> loop saw it
+    assert est["backend_pushed_mono_ns"] == t_push                # the backend's stamp, kept
+    assert 0 < est["pushed_to_heard_ms"] < 500, est
     assert 0 <= est["seen_to_safe_steps"] < 20, est               # safe_stop right after (µs, unloaded)
     assert fb.abort_reason is None
     assert fin["n_samples"] == fin["trip_step"] + 1 == len(fb.rows())   # every sample kept

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 from fastapi import APIRouter, Request
 from starlette.concurrency import run_in_threadpool
 
@@ -27,6 +29,7 @@ async def estop(request: Request, token: TokenDep, body: QueueEstop | None = Non
     """EMERGENCY STOP, one call: hold the queue and abort every running run. Each run's engine is
     told at once on its command channel (else in the reply to its next samples POST) and stops
     within one step of hearing it; no run is claimed until the queue is armed again (operator)."""
+    route_ns = time.monotonic_ns()   # carried to the engine's telemetry (bench_estop's breakdown)
     state = request.app.state
     reason = (body or QueueEstop()).reason or "e-stop"
     # On the event loop, without a hop to the thread pool (each hop waits for a thread and the
@@ -38,7 +41,7 @@ async def estop(request: Request, token: TokenDep, body: QueueEstop | None = Non
         told = crud.running_runs(session)
     why = crud.estop_reason(reason, actor)
     for run_id, engine_id in told:
-        state.commands.push_estop(engine_id, run_id, why)
+        state.commands.push_estop(engine_id, run_id, why, route_ns)
 
     def tell_late(runs):
         for run_id, engine_id, late_why in runs:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import threading
+import time
 
 import pytest
 from bt_utils import queue, run_to_running
@@ -30,10 +31,13 @@ def test_queue_estop_is_pushed_to_the_running_runs_engine(client, operator, engi
         hello = _recv(ws)
         assert hello["type"] == "hello" and hello["engine_id"] == engine_id
         assert hello["queue"]["state"] == "armed"
+        t0 = time.monotonic_ns()
         r = client.post("/api/v1/queue/estop", headers=operator, json={"reason": "smoke in the lab"})
         assert r.status_code == 200
         msg = _recv(ws)
         assert msg["type"] == "estop" and msg["run_id"] == rid and "smoke in the lab" in msg["reason"]
+        # the route's stamps (this machine's monotonic clock), for bench_estop's breakdown
+        assert t0 <= msg["route_ns"] <= msg["pushed_ns"] <= time.monotonic_ns(), msg
 
 
 @pytest.mark.timeout(120)
@@ -67,7 +71,8 @@ def test_run_abort_is_pushed_too(client, operator, engine_headers, engine_id):
         _recv(ws)
         assert client.post(f"/api/v1/runs/{rid}/abort", headers=operator).status_code == 200
         msg = _recv(ws)
-        assert msg == {"type": "estop", "run_id": rid, "reason": msg["reason"]} and "e-stop" in msg["reason"]
+        assert msg == {"type": "estop", "run_id": rid, "reason": msg["reason"], "pushed_ns": msg["pushed_ns"]}
+        assert "e-stop" in msg["reason"]
 
 
 def test_a_channel_opened_after_the_estop_gets_it_on_connect(client, operator, engine_headers, engine_id):
