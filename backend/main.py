@@ -32,6 +32,7 @@ from backend.crud.errors import CrudError, Invalid
 from backend.crud.records import seed_builtin_records
 from backend.crud.users import ensure_first_admin
 from backend.engine_commands import CommandHub
+from backend.estop_fast import OperatorTokens, RunningRuns, watch_identity_writes
 from backend.live import LiveHub
 from backend.notices import Notifier
 from backend.watchdog import Watchdog
@@ -136,6 +137,10 @@ def create_app(settings: Settings | None = None, engine=None, announce=None) -> 
     app.state.login_throttle = LoginThrottle(settings.LOGIN_FAILURE_WINDOW_S)
     dummy_hash(settings.SCRYPT_N)   # made now: an unknown user's first failed login costs no extra
     app.state.commands = CommandHub()   # the engines' command channels (e-stop in one hop)
+    # what the e-stop route knows before it reads the database (backend/estop_fast.py)
+    app.state.operator_tokens, app.state.running = OperatorTokens(), RunningRuns()
+    for maker in {sm, run_sm}:
+        watch_identity_writes(maker, app.state.operator_tokens)
 
     @app.exception_handler(RequestValidationError)
     async def _validation(request: Request, exc: RequestValidationError):

@@ -12,6 +12,7 @@ from sqlalchemy.orm import Session
 from starlette.requests import HTTPConnection
 
 from backend.core.config import Settings
+from backend.core.db import utcnow
 from backend.crud.users import Principal, resolve_token
 from backend.engine_commands import CommandHub
 from backend.live import LiveHub
@@ -68,8 +69,19 @@ def principal_of(session: Session, token: str | None) -> Principal:
     return p
 
 
-def get_principal(session: SessionDep, token: TokenDep) -> Principal:
-    return principal_of(session, token)
+def get_principal(conn: HTTPConnection, session: SessionDep, token: TokenDep) -> Principal:
+    p = principal_of(session, token)
+    remember_operator(conn, token, p)
+    return p
+
+
+def remember_operator(conn: HTTPConnection, token: str, p: Principal) -> None:
+    """A token just verified that may e-stop: kept for the e-stop's push before any read
+    (backend/estop_fast.py)."""
+    if p.kind == "user" and p.has_role("operator") and ROLE_SCOPE["operator"] in p.scopes:
+        exp = p.token.expires_at
+        left = None if exp is None else (exp - utcnow()).total_seconds()
+        conn.app.state.operator_tokens.remember(token, p.actor, p.user_id, left)
 
 
 def require_role(role: str):

@@ -59,6 +59,7 @@ async def claim(request: Request, p: EngineDep, body: EngineClaim):
             return None
         run, rec = got
         request.app.state.watchdog.touch(run.id)
+        request.app.state.running.running(eng.id, run.id)   # for the e-stop's push before any read
         # the lab's own limits for this rig tighten the experiment's (the engine bounds both by the
         # rig's hard limits); the stored spec stays as the user queued it
         spec = {**run.spec, "limits": merged_limits(session, run.rig, run.spec.get("limits"))}
@@ -130,6 +131,7 @@ async def samples(request: Request, p: EngineDep, run_id: IdPath,
                            f"heartbeat timeout has failed it")
         hub.publish_samples(run_id, start, rows, run.spec.get("dt"))   # viewers first, then storage
         abort, reason = crud.abort_answer(run)
+        request.app.state.running.running(run.engine_id, run_id)   # e.g. after a backend restart
         stored_until = store_samples(session, run, start, rows)
         return stored_until, abort, reason, True
 
@@ -143,7 +145,9 @@ async def samples(request: Request, p: EngineDep, run_id: IdPath,
 async def finish(request: Request, p: EngineDep, run_id: IdPath, body: EngineFinish):
     def work(session):
         run = crud.own_run(session, run_id, p.token.id)
-        return run_status(crud.finish(session, run, body, _actor(p)))
+        status = run_status(crud.finish(session, run, body, _actor(p)))
+        request.app.state.running.ended(run.engine_id, run_id)
+        return status
 
     status = await in_run_path(request, work)
     request.app.state.hub.publish_end(run_id, status)

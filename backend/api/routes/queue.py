@@ -7,7 +7,15 @@ import time
 from fastapi import APIRouter, Request
 from starlette.concurrency import run_in_threadpool
 
-from backend.api.deps import CurrentUser, OperatorDep, SessionDep, TokenDep, get_principal, require_role
+from backend.api.deps import (
+    CurrentUser,
+    OperatorDep,
+    SessionDep,
+    TokenDep,
+    principal_of,
+    remember_operator,
+    require_role,
+)
 from backend.api.routes.runs import run_status
 from backend.crud import queue as crud
 from backend.crud.errors import Invalid
@@ -33,12 +41,22 @@ async def estop(request: Request, token: TokenDep, body: QueueEstop | None = Non
     state = request.app.state
     reason = (body or QueueEstop()).reason or "e-stop"
     # On the event loop, without a hop to the thread pool (each hop waits for a thread and the
-    # interpreter lock): who asks, which runs run (plain reads, a few ms at most), and the push
-    # to their engines' channels, which this same loop delivers as soon as this route awaits.
-    with state.sessionmaker() as session:
-        p = _operator(get_principal(session, token))
-        actor, user_id = p.actor, p.user_id
-        told = crud.running_runs(session)
+    # interpreter lock), the push to the engines' channels, which this loop delivers as soon as
+    # this route awaits. Who asks and what runs where: from memory when known -- a token this
+    # process verified as an operator's within 30 s, the runs the engine routes saw claimed
+    # (backend/estop_fast.py: the reads took 3-8 ms p50/p90, up to 23 ms, beside sample
+    # inserts) -- else read here; the transaction below reads the running runs again and tells
+    # any engine not told yet.
+    known = state.operator_tokens.lookup(token)
+    if known is not None:
+        actor, user_id = known
+        told = state.running.pairs()
+    else:
+        with state.sessionmaker() as session:
+            p = _operator(principal_of(session, token))
+            remember_operator(request, token, p)
+            actor, user_id = p.actor, p.user_id
+            told = crud.running_runs(session)
     why = crud.estop_reason(reason, actor)
     for run_id, engine_id in told:
         state.commands.push_estop(engine_id, run_id, why, route_ns)
