@@ -8,7 +8,7 @@ memory, so the route tells the engines first and reads the database after:
 
 - :class:`OperatorTokens` -- bearer tokens that this process verified against the database
   within the last ``ttl_s`` and that carried the operator role and scope: token hash -> who.
-  Any flush that writes a user or a token (revoke, role change, deactivation, password reset)
+  Any flush that changes a user or a token (revoke, role change, deactivation, password reset)
   empties it (:func:`watch_identity_writes`), so in this process a revoked token stops at once;
   another backend process's revocation is honoured here within ``ttl_s``. An e-stop that a
   just-revoked operator's token still gets through is the safe side of that window.
@@ -73,11 +73,12 @@ class OperatorTokens:
 
 
 def watch_identity_writes(sm: sessionmaker, tokens: OperatorTokens) -> None:
-    """Empty ``tokens`` after any flush of ``sm``'s sessions that wrote a User or an ApiToken."""
+    """Empty ``tokens`` after any flush of ``sm``'s sessions that changed or deleted a User or an
+    ApiToken (a new one -- a sign-in, a user created -- takes no trust from the others)."""
     from backend.models import ApiToken, User
 
     def after_flush(session, _ctx):
-        for obj in (*session.new, *session.dirty, *session.deleted):
+        for obj in (*session.dirty, *session.deleted):
             if isinstance(obj, (User, ApiToken)):
                 tokens.clear()
                 return

@@ -66,6 +66,13 @@ def test_a_revoked_token_stops_at_once_in_this_process(app, client, operator, ad
     assert client.get("/api/v1/queue", headers=admin).json()["state"] == "armed"
 
 
+def test_a_new_sign_in_keeps_the_others_trusted(app, client, operator, make_user):
+    tok = operator["Authorization"].split()[1]
+    client.get("/api/v1/queue", headers=operator)
+    make_user("operator")                                        # a user created, a sign-in
+    assert app.state.operator_tokens.lookup(tok) is not None
+
+
 def test_a_role_change_or_deactivation_ends_the_trust(app, client, admin, make_user):
     for change in ({"role": "viewer"}, {"is_active": False}):
         h = make_user("operator")
