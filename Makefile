@@ -2,6 +2,9 @@
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
+# Test processes (pytest-xdist). Three on this 2-core box: much of the suite waits on real
+# processes and paced real-time runs rather than computing (one process: 35 min; three: 16.5).
+TEST_WORKERS ?= 3
 STAMP := $(VENV)/.installed
 
 .PHONY: run test lint venv bench clean system-deps
@@ -29,7 +32,7 @@ system-deps:
 ## Lint, then the whole test suite (installs what a fresh machine lacks first).
 test: $(STAMP) system-deps
 	$(BIN)/ruff check .
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS)
 
 bench: $(STAMP)
 	for b in benchmarks/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
