@@ -13,7 +13,8 @@ load average is printed: the box is shared, and the rAF rate itself drops under 
 
 QFT designer (``--designer`` runs only this part): per preset, 20 gain edits typed into the
 gain field, each waited for until its server-checked verdict is drawn: edit → L0 redrawn (the
-local restyle, target <= 16 ms) and edit → re-checked verdict drawn (the next animation frame
+moving layer's canvas, frontend/js/movinglayer.js, target <= 16 ms; the chart's Plotly traces
+catch up once the edits pause, printed apart) and edit → re-checked verdict drawn (the next animation frame
 after the answer was drawn, target <= 150 ms p95), both timed inside the page with
 performance.now(). Baselines in the same run: the bare round trip of the same request from the
 page (fetch + JSON parse, nothing drawn), the old per-edit request (the full result, ~255 KiB)
@@ -116,6 +117,8 @@ def measure_designer(page, lab, preset):
         page.fill("#gain-input", repr(g0 * (1.0 + 0.01 * (i + 1))))
         page.wait_for_function("(s) => window.__qftlab.designer.verdictSeq > s", arg=seq, timeout=60000)
         print(f"  {preset} edit {i + 1}/{N_EDITS}", file=sys.stderr, flush=True)
+    # the edits paused: the chart's Plotly traces catch up with the moving layer (off the edit path)
+    page.wait_for_function("() => window.__qftlab.designer.synced", timeout=60000)
     t = page.evaluate("() => window.__qftlab.designer.timings()")
     bare = page.evaluate(BARE_RESTYLE)
     tf = page.evaluate("() => { const c = window.__qftlab.designer.result.controller;"
@@ -131,7 +134,8 @@ def measure_designer(page, lab, preset):
         t0 = time.perf_counter()
         evaluate_design(desc, parts="analysis")
         core.append(1000 * (time.perf_counter() - t0))
-    return {"preset": preset, "verdict": t["verdict"], "loop": t["loop"], "bare": bare,
+    return {"preset": preset, "verdict": t["verdict"], "loop": t["loop"], "sync": t.get("sync", []),
+            "bare": bare,
             "rt_analysis": [x[0] for x in rt_analysis], "kib_analysis": rt_analysis[0][1] / 1024,
             "rt_all": [x[0] for x in rt_all], "kib_all": rt_all[0][1] / 1024, "core": core}
 
@@ -142,6 +146,9 @@ def print_designer(results):
         print(f"designer {r['preset']}: edit -> re-checked verdict drawn p50 {pct(v, 50):.0f} ms, "
               f"p95 {pct(v, 95):.0f} ms, max {max(v):.0f} ms over {len(v)} edits (target p95 <= 150 ms); "
               f"edit -> L0 redrawn p50 {pct(lp, 50):.1f} ms, p95 {pct(lp, 95):.1f} ms (target <= 16 ms)")
+        if r["sync"]:
+            print(f"  once the edits paused ({len(r['sync'])}x): the chart's Plotly traces caught up in "
+                  f"{pct(r['sync'], 50):.0f} ms (a restyle redraws every trace; off the edit path)")
         print(f"  baselines: bare round trip parts=analysis ({r['kib_analysis']:.0f} KiB) "
               f"p50 {pct(r['rt_analysis'], 50):.0f} ms, p95 {pct(r['rt_analysis'], 95):.0f} ms; "
               f"full result ({r['kib_all']:.0f} KiB, the old per-edit request) "

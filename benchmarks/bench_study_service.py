@@ -91,20 +91,22 @@ def main() -> None:
     if args.db == "postgres":
         import sqlalchemy as sa
         schema = f"bench_{secrets.token_hex(4)}"
-        admin = sa.create_engine(PG_URL.replace("postgresql://", "postgresql+psycopg://"), isolation_level="AUTOCOMMIT")
+        admin = sa.create_engine(PG_URL.replace("postgresql://", "postgresql+psycopg://"),
+                                 isolation_level="AUTOCOMMIT")
         with admin.connect() as c:
             c.execute(sa.text(f'CREATE SCHEMA "{schema}"'))
         env["DATABASE_URL"] = f"{PG_URL}?options=-csearch_path%3D{schema}"
     port = _free_port()
     procs = []
     try:
-        backend = Proc(["serve", "--no-engine", "--study-workers", "0", "--port", str(port), "--home", str(home)],
-                       env, home)
+        backend = Proc(["serve", "--no-engine", "--study-workers", "0", "--port", str(port),
+                        "--home", str(home)], env, home)
         procs.append(backend)
         backend.wait_line("qftlab serving on", 180)
         import httpx
         http = httpx.Client(base_url=f"http://127.0.0.1:{port}/api/v1", timeout=120)
-        tok = http.post("/auth/token", data={"username": "admin", "password": ADMIN_PW}).json()["access_token"]
+        tok = http.post("/auth/token", data={"username": "admin", "password": ADMIN_PW})
+        tok = tok.json()["access_token"]
         http.headers["Authorization"] = f"Bearer {tok}"
         token_file = home / "study-token"
         token_file.write_text(http.post("/engines/tokens", json={"name": "studies"}).json()["token"] + "\n")
@@ -112,9 +114,10 @@ def main() -> None:
         r.raise_for_status()
         sid, n = r.json()["id"], r.json()["n_cases"]
         t0 = time.monotonic()
-        runner = Proc(["study-runner", "--backend", f"http://127.0.0.1:{port}", "--token-file", str(token_file),
-                       "--name", "bench-runner", "--workers", str(args.workers), "--priority", args.priority,
-                       "--poll-s", "0.2"], env, home)
+        runner = Proc(["study-runner", "--backend", f"http://127.0.0.1:{port}",
+                       "--token-file", str(token_file), "--name", "bench-runner",
+                       "--workers", str(args.workers), "--priority", args.priority, "--poll-s", "0.2"],
+                      env, home)
         procs.append(runner)
         rss = PeakRss({"backend": backend.p.pid, "runner": runner.p.pid}, runner.p.pid)
         rss.start()
@@ -133,10 +136,11 @@ def main() -> None:
         rss.stop.set()
         rows = list(csv.DictReader(io.StringIO(http.get(f"/studies/{sid}/cases.csv").text)))
         idx = sorted(int(row["index"]) for row in rows)
-        print(f"study of {n} cases (40 s El Centro at 0.4, {len(CONTROLLERS)} controllers, random building and "
-              f"damper), {args.workers} workers at {args.priority} priority, {args.db}; {_load()}")
-        print(f"  state {final['state']}: {final['n_done']} done ({final['n_failed']} failed) in {wall:.0f} s "
-              f"= {final['n_done'] / wall:.1f} cases/s")
+        print(f"study of {n} cases (40 s El Centro at 0.4, {len(CONTROLLERS)} controllers, random "
+              f"building and damper), {args.workers} workers at {args.priority} priority, {args.db}; "
+              f"{_load()}")
+        print(f"  state {final['state']}: {final['n_done']} done ({final['n_failed']} failed) "
+              f"in {wall:.0f} s = {final['n_done'] / wall:.1f} cases/s")
         print(f"  cases.csv: {len(rows)} rows, every index exactly once: {idx == list(range(n))}")
         print("  RSS (MiB)       at start    peak")
         for k in sorted(rss.peak):

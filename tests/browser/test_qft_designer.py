@@ -1,7 +1,8 @@
 """The QFT designer's chart in Chromium: forbidden sides shaded, templates as filled outlines,
 M-circle labels, axes locked while editing (fit rescales), dragging L0's point at a design
 frequency (gain up/down, lead/lag left/right), dragging a pole in the Bode companion, undo/redo,
-per-spec bound toggles, a failing design explained, G = 0 saved, export."""
+per-spec bound toggles, a failing design explained, G = 0 saved, export; an edit drawn on the moving
+layer at once, the chart's own traces catching up when the edits pause."""
 
 from __future__ import annotations
 
@@ -21,6 +22,9 @@ NICHOLS = "() => document.querySelector('#nichols')"
 
 
 def traces(page, prefix: str) -> list[dict]:
+    """The chart's Plotly traces whose meta holds `prefix`, once they caught up with the edits (an
+    edit draws on the moving layer first; the traces follow when the edits pause)."""
+    page.wait_for_function("() => window.__qftlab.designer.synced", timeout=SLOW)
     return page.evaluate(f"""() => document.querySelector('#nichols').data
         .filter(t => (t.meta || '').toString().includes({json.dumps(prefix)}))
         .map(t => ({{meta: t.meta, visible: t.visible, fill: t.fill || null,
@@ -135,6 +139,53 @@ def test_drag_undo_redo_and_locked_axes(page, lab):
     page.click("#fit-view")
     assert page.evaluate("() => window.__qftlab.designer.view") is not None
     shot(page, "designer-after-drag")
+
+
+MID_EDIT = """(k) => {
+  const D = window.__qftlab.designer;
+  const gd = document.querySelector('#nichols');
+  const before = D.loopTrace();
+  D.setGain(D.controller.gain * k);
+  const now = D.loopTrace();
+  const cv = gd.parentElement.querySelector('canvas.moving-layer');
+  const groups = Array.from(gd.querySelectorAll('g.trace'))
+    .filter((g) => g.__data__ && g.__data__[0].trace.meta === 'L0');
+  const tr = gd.data.find((t) => t.meta === 'L0');
+  // pixels drawn where L0 now passes (its middle point), in the canvas's own pixels
+  const r = cv.getBoundingClientRect();
+  const i = Math.floor(now.x.length / 2);
+  const p = D.pixelOf('nichols', now.x[i], now.y[i]);
+  const dpr = window.devicePixelRatio || 1;
+  const cx = Math.round((p.x - window.scrollX - r.left) * dpr);
+  const cy = Math.round((p.y - window.scrollY - r.top) * dpr);
+  const px = cv.getContext('2d').getImageData(cx - 2, cy - 2, 5, 5).data;
+  let ink = 0;
+  for (let j = 3; j < px.length; j += 4) ink = Math.max(ink, px[j]);
+  return { synced: D.synced, canvas: cv.style.display, hidden: groups.map((g) => g.style.visibility),
+           before: before.y, now: now.y, plotly: Array.from(tr.y), ink };
+}"""
+AFTER_PAUSE = """() => {
+  const gd = document.querySelector('#nichols');
+  const cv = gd.parentElement.querySelector('canvas.moving-layer');
+  const hidden = Array.from(gd.querySelectorAll('g.trace')).filter((g) => g.style.visibility === 'hidden');
+  return { plotly: Array.from(gd.data.find((t) => t.meta === 'L0').y), canvas: cv.style.display,
+           hidden: hidden.length };
+}"""
+
+
+def test_an_edit_draws_on_the_moving_layer_then_the_chart_catches_up(page, lab):
+    open_designer(page, lab, "paper-model")
+    mid = page.evaluate(MID_EDIT, 2.0)                          # read in the same task as the edit
+    assert mid["synced"] is False and mid["canvas"] == "block"
+    assert mid["hidden"] == ["hidden"]                          # the stale Plotly L0 is not shown beside it
+    assert mid["plotly"] == mid["before"] != mid["now"]         # the chart's trace not redrawn yet
+    lift = [b - a for a, b in zip(mid["before"], mid["now"], strict=True) if a is not None and b is not None]
+    assert lift and all(abs(d - 20 * math.log10(2)) < 1e-9 for d in lift)   # L0 moved up 6.02 dB everywhere
+    assert mid["ink"] > 0                                       # and the canvas has it drawn there
+    shot(page, "designer-moving-layer")
+    page.wait_for_function("() => window.__qftlab.designer.synced", timeout=SLOW)   # the edits paused
+    after = page.evaluate(AFTER_PAUSE)
+    assert after == {"plotly": mid["now"], "canvas": "none", "hidden": 0}
 
 
 def test_bode_companion_pole_drag(page, lab):

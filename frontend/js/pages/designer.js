@@ -14,6 +14,7 @@ import * as api from "../api.js";
 import { fmt, h, select, toast } from "../dom.js";
 import { COLORS, CONFIG, layout, plot } from "../plots.js";
 import { checkTF, elementsToTF, evalZPK, mCircles, nContours, rootsToElements, toNichols } from "../nichols.js";
+import { MovingLayer } from "../movinglayer.js";
 import { History, boundRegions, frequencyMarks, leadLag, mCircleLabel, nearestIndex, round } from "../qftchart.js";
 
 export const title = "QFT designer";
@@ -31,6 +32,7 @@ const M_LEVELS = [6, 3, 1, 0.5, 0, -3, -6, -12, -20];
 // the default 300 misses the plant's narrow resonances)
 const GRID = { n: 1500 };
 const DRAG_PX = 14; // a press this close to a marker drags it
+const SYNC_IDLE_MS = 300; // edits paused this long: the Plotly traces catch up with the moving layer
 
 let st = null;
 
@@ -40,7 +42,8 @@ export async function render(root, route, session) {
   st = {
     preset: route.query.get("preset") || "paper-clipped", full: null, result: null, gain: 1, elements: [], p0: null,
     seq: 0, inflight: false, pending: false, lastSent: 0, redraws: 0, loopRedraws: 0, view: null,
-    history: new History(200), dyn: null, show: { combined: true }, latencies: [], loopMs: [], editT0: new Map(), verdictSeq: 0,
+    history: new History(200), dyn: null, show: { combined: true }, latencies: [], loopMs: [], syncMs: [], editT0: new Map(), verdictSeq: 0,
+    dynData: null, syncTimer: null,
   };
   const presetSel = select(PRESETS, st.preset);
   presetSel.id = "preset-select";
@@ -60,6 +63,8 @@ export async function render(root, route, session) {
     saveName: h("input", { type: "text", id: "design-name", value: "my design" }),
     saved: h("div", { id: "saved", "aria-live": "polite" }),
   };
+  const nicholsWrap = h("div", { class: "nichols-wrap", style: "position: relative" }, st.els.nichols);
+  st.layer = new MovingLayer(st.els.nichols, nicholsWrap);
   st.els.undo = h("button", { type: "button", class: "small", id: "undo", disabled: true, title: "undo (Ctrl+Z)", onclick: undo }, "↶ undo");
   st.els.redo = h("button", { type: "button", class: "small", id: "redo", disabled: true, title: "redo (Ctrl+Y)", onclick: redo }, "↷ redo");
   const fitBtn = h("button", { type: "button", class: "small", id: "fit-view", title: "rescale the chart to the bounds, templates and L0", onclick: () => { fitView(); drawNichols(); } }, "fit");
@@ -78,7 +83,7 @@ export async function render(root, route, session) {
           h("div", { class: "field" }, h("label", { for: "design-name" }, "Design name"), st.els.saveName), saveBtn,
           h("div", { class: "toolbar" }, h("span", { class: "muted" }, "export: "), ...exportBtns), st.els.saved,
           op ? null : h("p", { class: "warn" }, "Evaluating and saving designs needs the operator role."))),
-      h("div", {}, h("section", { class: "card" }, h("div", { class: "toolbar" }, fitBtn, h("span", { class: "muted" }, "axes stay put while you edit; bounds shown:"), st.els.toggles), st.els.nichols),
+      h("div", {}, h("section", { class: "card" }, h("div", { class: "toolbar" }, fitBtn, h("span", { class: "muted" }, "axes stay put while you edit; bounds shown:"), st.els.toggles), nicholsWrap),
         h("section", { class: "card" }, h("h2", {}, "Controller |G(jω)| — drag a pole (×) or zero (○) along frequency"), st.els.bode),
         h("section", { class: "card" }, h("h2", {}, "Closed-loop validation (worst case over the template vs spec)"), st.els.validation))));
   st.onKey = (e) => {
@@ -91,19 +96,17 @@ export async function render(root, route, session) {
   window.__qftlab.designer = {
     get redraws() { return st ? st.redraws : 0; },
     get loopRedraws() { return st ? st.loopRedraws : 0; },
-    loopTrace: () => {
-      const gd = st && st.els.nichols;
-      const tr = gd && gd.data ? gd.data.find((t) => t.meta === "L0") : null;
-      return tr ? { x: Array.from(tr.x), y: Array.from(tr.y) } : null;
-    },
+    /** L0 as drawn now (the moving layer while edits go on, else the Plotly trace: the same) */
+    loopTrace: () => (st && st.dynData && st.els.nichols.data ? { x: Array.from(st.dynData.L0.x), y: Array.from(st.dynData.L0.y) } : null),
+    get synced() { return st ? !st.layer.active : false; },
     get result() { return st ? st.result : null; },
     get controller() { return st ? { gain: st.gain, elements: JSON.parse(JSON.stringify(st.elements)) } : null; },
     get view() { return st ? st.view : null; },
     get verdictSeq() { return st ? st.verdictSeq : 0; },
     get seq() { return st ? st.seq : 0; },
     /** [edit → verdict drawn] ms, [edit → L0 redrawn] ms, for benchmarks/bench_frontend.py */
-    timings: () => (st ? { verdict: st.latencies.slice(), loop: st.loopMs.slice() } : null),
-    resetTimings: () => { if (st) { st.latencies = []; st.loopMs = []; } },
+    timings: () => (st ? { verdict: st.latencies.slice(), loop: st.loopMs.slice(), sync: st.syncMs.slice() } : null),
+    resetTimings: () => { if (st) { st.latencies = []; st.loopMs = []; st.syncMs = []; } },
     /** pixel position (page coordinates) of a data point on the Nichols or Bode chart */
     pixelOf: (which, x, y) => pixelOf(which === "bode" ? st.els.bode : st.els.nichols, x, y),
     setGain: (g) => { commit(); st.gain = g; drawEditor(); edited(); },
@@ -175,13 +178,16 @@ async function sendEdit(tf) {
   if (st.pending) {
     scheduleEvaluate(); // the user edited again meanwhile: check the newest controller
   } else if (res && mine === st.seq) {
-    accept({ ...st.full, ...res }, false);
+    const merged = { ...st.full, ...res };
+    accept(merged, false);
     const t0 = st.editT0.get(st.lastEdit);
     requestAnimationFrame(() => {
       if (!st) return;
       st.verdictSeq = mine;
       if (t0 !== undefined) st.latencies.push(performance.now() - t0);
       st.editT0.clear();
+      // what the user does not wait for, after the verdict is on screen
+      setTimeout(() => { if (st && st.result === merged) { drawBode(); drawValidation(merged); } }, 0);
     });
   }
 }
@@ -219,9 +225,11 @@ function accept(res, full) {
     drawDesignMarkers();
   }
   drawVerdict(res);
-  drawBode();
-  // the validation plots are not what the user waits for: after the verdict is on screen
-  setTimeout(() => { if (st && st.result === res) drawValidation(res); }, 0);
+  if (full) {
+    drawBode();
+    // the validation plots are not what the user waits for: after the verdict is on screen
+    setTimeout(() => { if (st && st.result === res) drawValidation(res); }, 0);
+  } // an edit's answer: sendEdit draws these after the verdict's frame
 }
 
 // ---- edits, undo/redo ----
@@ -256,9 +264,9 @@ function edited() {
   const t0 = performance.now();
   st.lastEdit = (st.lastEdit || 0) + 1;
   st.editT0.set(st.lastEdit, t0);
+  scheduleEvaluate(); // the request first: it travels while L0 is drawn
   drawLoop();
   st.loopMs.push(performance.now() - t0);
-  scheduleEvaluate();
 }
 
 // ---- editor ----
@@ -371,6 +379,7 @@ function drawToggles() {
     c.checked = Boolean(st.show[key]);
     c.addEventListener("change", () => {
       st.show[key] = c.checked;
+      syncChart(); // a restyle redraws every trace anyway: the moving ones from their newest state
       const gd = st.els.nichols;
       const idx = [];
       gd.data.forEach((t, i) => { if (t.meta && t.meta.split(":")[0].endsWith(`|${key}`)) idx.push(i); });
@@ -484,6 +493,8 @@ function drawNichols() {
   dyn.design = traces.length;
   traces.push(designTrace(d.design));
   st.dyn = dyn;
+  st.dynData = d;
+  clearTimeout(st.syncTimer);
   if (!st.view) fitView(d);
   const lay = layout(`Nichols chart — ${res.name}`, "open-loop phase [deg]", "open-loop magnitude [dB]", {
     xaxis: { title: { text: "open-loop phase [deg]" }, range: st.view.x.slice(), autorange: false, dtick: 45, zeroline: false, hoverformat: ".1f", automargin: true },
@@ -493,6 +504,10 @@ function drawNichols() {
     margin: { l: 64, r: 10, t: 34, b: 62 }, hovermode: "closest", dragmode: "pan",
   });
   Plotly.react(st.els.nichols, traces, lay, CONFIG);
+  // the moving layer's first draws cost 10-40 ms (the canvas sized, its font, the functions not yet
+  // optimised by the JS engine): spent here, not on the first edit; cleared before any paint
+  for (let k = 0; k < 3; k++) st.layer.draw(layerOf(dynamicTraces(L)));
+  st.layer.clear();
   if (!st.els.nichols.__relayoutHooked) {
     st.els.nichols.__relayoutHooked = true;
     st.els.nichols.on("plotly_relayout", (ev) => {
@@ -500,6 +515,7 @@ function drawNichols() {
       if (!st || !st.view) return;
       if (ev["xaxis.range[0]"] !== undefined) st.view.x = [ev["xaxis.range[0]"], ev["xaxis.range[1]"]];
       if (ev["yaxis.range[0]"] !== undefined) st.view.y = [ev["yaxis.range[0]"], ev["yaxis.range[1]"]];
+      if (st.layer.active) st.layer.draw(layerOf(st.dynData)); // panned mid-edit: the canvas follows
     });
   }
   st.redraws++;
@@ -511,22 +527,57 @@ function designTrace(d) {
     hovertemplate: "L0 at %{customdata:.3g} Hz: %{x:.1f}°, %{y:.1f} dB — drag: up/down gain, left/right lead/lag<extra></extra>" };
 }
 
-/** Redraw only what the controller moves (L0, marks, templates, design markers): one restyle. */
-function drawLoop() {
-  if (!st.full || !st.dyn) return;
-  const L = localLoop();
-  const d = dynamicTraces(L);
-  const idx = [...st.dyn.templates, st.dyn.L0, st.dyn.marks, st.dyn.design];
-  const parts = [...d.templates, d.L0, d.marks, d.design];
-  const upd = { x: parts.map((p) => p.x), y: parts.map((p) => p.y) };
-  Plotly.restyle(st.els.nichols, upd, idx);
-  st.loopRedraws++;
+const dynIndices = () => [...st.dyn.templates, st.dyn.L0, st.dyn.marks, st.dyn.design];
+
+/** The moving layer's drawing of dynamic traces `d` (movinglayer.js). */
+function layerOf(d) {
+  const tpl = [];
+  const nominals = [];
+  st.full.templates.forEach((tp, i) => {
+    const col = FREQ_COLORS[i % FREQ_COLORS.length];
+    tpl.push({ ...d.templates[2 * i], color: col, fill: alpha(col, 0.12) });
+    const n = d.templates[2 * i + 1];
+    if (n.x.length) nominals.push({ x: n.x[0], y: n.y[0], color: col });
+  });
+  return { templates: tpl, nominals, L0: d.L0, marks: d.marks, design: d.design };
 }
 
+/** Redraw what the controller moves (L0, marks, templates, design markers) on the moving layer
+ * at once; the Plotly traces catch up when the edits pause (syncChart). */
+function drawLoop() {
+  if (!st.full || !st.dyn) return;
+  st.dynData = dynamicTraces(localLoop());
+  if (!st.layer.active) st.layer.hideTraces(dynIndices());
+  if (!st.layer.draw(layerOf(st.dynData))) {
+    syncChart(true); // no layout to draw on yet: the Plotly way
+    return;
+  }
+  st.loopRedraws++;
+  clearTimeout(st.syncTimer);
+  st.syncTimer = setTimeout(syncChart, SYNC_IDLE_MS);
+}
+
+/** The Plotly traces take the moving layer's state (one restyle: every trace is redrawn). */
+function syncChart(force = false) {
+  if (!st) return;
+  clearTimeout(st.syncTimer);
+  if (!(st.layer.active || force) || !st.dynData) return;
+  const t0 = performance.now();
+  const d = st.dynData;
+  const parts = [...d.templates, d.L0, d.marks, d.design];
+  Plotly.restyle(st.els.nichols, { x: parts.map((p) => p.x), y: parts.map((p) => p.y) }, dynIndices());
+  Plotly.restyle(st.els.nichols, { "marker.line.color": [d.design.line] }, [st.dyn.design]);
+  st.layer.clear();
+  st.syncMs.push(performance.now() - t0);
+}
+
+/** The design markers' verdict colours (red: outside the bounds) from the newest result. */
 function drawDesignMarkers() {
-  if (!st.dyn) return;
-  const d = dynamicTraces(localLoop()).design;
-  Plotly.restyle(st.els.nichols, { "marker.line.color": [d.line] }, [st.dyn.design]);
+  if (!st.dyn || !st.dynData) return;
+  const pts = st.result.design_points || [];
+  st.dynData.design.line = st.dynData.design.line.map((_, i) => (pts[i] && !pts[i].in_bounds ? "#b3261e" : "#000"));
+  if (st.layer.active) st.layer.draw(layerOf(st.dynData));
+  else Plotly.restyle(st.els.nichols, { "marker.line.color": [st.dynData.design.line] }, [st.dyn.design]);
 }
 
 /** The locked view: bounds' finite edges near the loop, the templates and L0 over the design band. */
@@ -576,7 +627,10 @@ function installDrag(gd, grab) {
     const up = () => {
       window.removeEventListener("mousemove", move, true);
       window.removeEventListener("mouseup", up, true);
-      if (st) drawEditor();
+      if (st) {
+        drawEditor();
+        syncChart(); // the drag ended: the chart's own traces show where it stopped
+      }
     };
     window.addEventListener("mousemove", move, true);
     window.addEventListener("mouseup", up, true);
@@ -597,8 +651,8 @@ function nearestMarker(gd, e, xs, ys) {
 }
 
 function nicholsGrab(gd, e, probe = false) {
-  if (!st.dyn || !st.p0) return null;
-  const tr = gd.data[st.dyn.design];
+  if (!st.dyn || !st.p0 || !st.dynData) return null;
+  const tr = { ...st.dynData.design, customdata: st.dynData.design.f }; // as drawn now
   const i = nearestMarker(gd, e, tr.x, tr.y);
   if (i < 0) return null;
   if (probe) return true;
@@ -822,6 +876,7 @@ async function exportController(format) {
 
 export function destroy() {
   if (!st) return;
+  clearTimeout(st.syncTimer);
   document.removeEventListener("keydown", st.onKey);
   Plotly.purge(st.els.nichols);
   Plotly.purge(st.els.bode);
