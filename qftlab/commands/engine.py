@@ -37,13 +37,14 @@ def add_parser(subparsers) -> None:
     p.add_argument("--poll-s", type=float, default=0.5, help="claim poll interval when idle (default 0.5)")
     p.add_argument("--rt", action="store_true",
                    help="realtime runs: also pin the loop process to the last CPU, where it busy-waits "
-                        "each step (default: SCHED_FIFO 80 when permitted, not pinned, sleep-spin)")
+                        "each step if that CPU is isolated (default: SCHED_FIFO 80 when permitted, not pinned, sleep-spin)")
     p.add_argument("--no-rt", action="store_true",
                    help="realtime runs: no SCHED_FIFO, no pinning (a shared desktop)")
     p.add_argument("--pacing", choices=("auto", "spin", "sleep-spin"), default="auto",
                    help="realtime runs: busy-wait each whole step (spin: a core given to the loop), sleep "
                         "then spin its last 200 us (sleep-spin: a shared CPU), or auto (default): spin when "
-                        "pinned (--rt), sleep-spin otherwise; the run's telemetry says which ran")
+                        "pinned (--rt) unless RT throttling would stop a SCHED_FIFO spinner on a CPU not "
+                        "isolated, sleep-spin otherwise; the run's telemetry says which ran")
     p.add_argument("--no-csv", action="store_true", help="do not write signals.csv")
     p.add_argument("--no-command-channel", action="store_true",
                    help="with --backend: do not keep the backend's command channel open (e-stops then "

@@ -57,7 +57,8 @@ from rt_engine.engine.loop_process import (
 )
 from rt_engine.rigs.base import Rig, RigSetup, RigTrip
 
-__all__ = ["RunState", "RtOptions", "RunResult", "RunExecutor", "apply_rt", "resolve_pacing", "PACING_MODES",
+__all__ = ["RunState", "RtOptions", "RunResult", "RunExecutor", "apply_rt", "resolve_pacing",
+           "spin_throttled", "rt_throttle_us", "isolated_cpus", "PACING_MODES",
            "SpecError", "PreparedRun", "prepare_run", "predict", "MODES", "SPEC_KEYS",
            "MAX_DURATION_S"]   # spec names re-exported
 
@@ -123,17 +124,57 @@ def apply_rt(opts: RtOptions) -> dict:
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(opts.fifo_priority)))
             got["sched_fifo"] = int(opts.fifo_priority)
+            got["rt_throttle_us"] = rt_throttle_us()
+            got["isolated_cpus"] = isolated_cpus()
         except (OSError, AttributeError, ValueError) as exc:
             got["sched_fifo"] = f"not set: {exc}"
     return got
 
 
+def rt_throttle_us() -> list[int] | None:
+    """The kernel's RT throttling, ``[sched_rt_runtime_us, sched_rt_period_us]`` (runtime -1: off),
+    or None where it cannot be read (not Linux)."""
+    try:
+        return [int(open(f"/proc/sys/kernel/sched_rt_{k}_us").read()) for k in ("runtime", "period")]
+    except (OSError, ValueError):
+        return None
+
+
+def isolated_cpus() -> list[int] | None:
+    """The CPUs the kernel keeps other tasks off (``isolcpus``), or None where unknown."""
+    try:
+        text = open("/sys/devices/system/cpu/isolated").read().strip()
+    except OSError:
+        return None
+    cpus: list[int] = []
+    for part in filter(None, text.split(",")):
+        lo, _, hi = part.partition("-")
+        cpus += range(int(lo), int(hi or lo) + 1)
+    return cpus
+
+
+def spin_throttled(applied: dict) -> bool:
+    """Whether a loop busy-waiting every whole step under SCHED_FIFO will be stopped by the kernel:
+    with RT throttling on (``sched_rt_runtime_us`` of every ``sched_rt_period_us``; from Linux
+    6.12 the fair server) normal tasks that share its CPU get the rest, 50 ms of every second by
+    default -- 100 missed 2 kHz deadlines a second: bench_engine.py measured spin under SCHED_FIFO
+    on a shared CPU 5408 of 120 000 steps late (lateness p99 39 ms) against 4 with sleep-spin in
+    the same run. Not on a CPU the kernel isolated for it, nor with throttling off (runtime -1)."""
+    t = applied.get("rt_throttle_us")
+    if not (isinstance(applied.get("sched_fifo"), int) and isinstance(t, list) and len(t) == 2):
+        return False
+    if not 0 <= t[0] < t[1]:
+        return False
+    return applied.get("cpu") not in (applied.get("isolated_cpus") or [])
+
+
 def resolve_pacing(opts: RtOptions, applied: dict) -> str:
     """The pacing a loop with ``opts`` uses, given what `apply_rt` could set: ``auto`` busy-waits
-    only when the loop really got a CPU of its own (pinned)."""
+    only when the loop really got a CPU of its own (pinned) and the kernel will not throttle it
+    for spinning (`spin_throttled`: SCHED_FIFO with RT throttling on)."""
     if opts.pacing != "auto":
         return opts.pacing
-    return "spin" if isinstance(applied.get("cpu"), int) else "sleep-spin"
+    return "spin" if isinstance(applied.get("cpu"), int) and not spin_throttled(applied) else "sleep-spin"
 
 
 def _thread_usage():
@@ -296,6 +337,12 @@ class RunExecutor:
         late_a, comp_a, rtt_a = tel.late_ns, tel.compute_ns, tel.rtt_ns
         self.rt_applied = apply_rt(self.rt) if paced else {}
         self.pacing = resolve_pacing(self.rt, self.rt_applied) if paced else None
+        if self.pacing == "spin" and spin_throttled(self.rt_applied):   # asked for explicitly
+            run_us, per_us = self.rt_applied["rt_throttle_us"]
+            self.rt_applied["warning"] = (f"spin pacing under SCHED_FIFO with RT throttling on, on a CPU not "
+                                          f"isolated: the kernel stops this loop up to "
+                                          f"{(per_us - run_us) / 1000:g} ms of every {per_us / 1000:g} ms "
+                                          f"(sleep-spin, or a core isolated for it: isolcpus)")
         busy = self.pacing == "spin"
         frozen = self.rt.gc_freeze and gc.isenabled()
         usage0 = None
