@@ -37,7 +37,8 @@ def add_parser(subparsers) -> None:
     p.add_argument("--poll-s", type=float, default=0.5, help="claim poll interval when idle (default 0.5)")
     p.add_argument("--rt", action="store_true",
                    help="realtime runs: also pin the loop process to the last CPU, where it busy-waits "
-                        "each step if that CPU is isolated (default: SCHED_FIFO 80 when permitted, not pinned, sleep-spin)")
+                        "each step if that CPU is isolated (default: SCHED_FIFO 80 when permitted, not "
+                        "pinned, sleep-spin)")
     p.add_argument("--no-rt", action="store_true",
                    help="realtime runs: no SCHED_FIFO, no pinning (a shared desktop)")
     p.add_argument("--pacing", choices=("auto", "spin", "sleep-spin"), default="auto",
