@@ -311,9 +311,9 @@ def _emit_gaps(c_lo, c_hi, nc, low, up, g_lo, g_hi, kmax):
     return k
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, parallel=True)
 def bounds_kernel_fast(psi, A, C, bx, by, group, n_groups, wb, wa, wgeom, wgrp, alpha_max,
-                       always_idx, kmax, low_idx, low_u, low_start):
+                       always_idx, kmax, low_idx, low_u, low_start, n_runs=1):
     """Allowed ℓ-intervals per phase for each group and combined (same result as :func:`bounds_kernel`).
 
     Constraints with A > 0 and C > 0 forbid an open disc of the λ = ℓe^{jψ} plane not containing
@@ -327,6 +327,12 @@ def bounds_kernel_fast(psi, A, C, bx, by, group, n_groups, wb, wa, wgeom, wgrp, 
     reach into its (low, up) are merged on the fly into a few open runs (:func:`_premerge`'s
     rule), then its components found by :func:`_union`; the groups' components are merged for
     the combined bound. All exact: only overlapping intervals are ever joined.
+
+    The phases are independent, so they are cut into one contiguous run per thread
+    (:func:`_fast_phases`, each with its own scratch): the same arithmetic per phase whatever the
+    cut, so the same intervals (the previous phase's maximiser, tried first, only saves work).
+    Why: the vibration presets' exact templates (4 frequencies × 361 phases, 3 specs) took 9–16 ms
+    on one core of this 2-core box, against a 10 ms target.
 
     Parameters
     ----------
@@ -352,6 +358,8 @@ def bounds_kernel_fast(psi, A, C, bx, by, group, n_groups, wb, wa, wgeom, wgrp, 
         previous phase's maximiser is tried first.
     low_start : ndarray of int, shape (n_groups + 1,)
         Start of each group's run in ``low_idx``.
+    n_runs : int
+        Runs of phases computed in parallel (e.g. ``numba.get_num_threads()``).
 
     Returns
     -------
@@ -359,11 +367,26 @@ def bounds_kernel_fast(psi, A, C, bx, by, group, n_groups, wb, wa, wgeom, wgrp, 
     counts : ndarray, shape (n_groups + 1, Q)
     """
     Q = psi.size
-    M = A.size
-    S = _SLOTS
     g_lo = np.full((n_groups + 1, Q, kmax), np.nan)
     g_hi = np.full((n_groups + 1, Q, kmax), np.nan)
     counts = np.zeros((n_groups + 1, Q), dtype=np.int64)
+    n_runs = max(1, min(Q, n_runs))
+    for c in numba.prange(n_runs):
+        _fast_phases(c * Q // n_runs, (c + 1) * Q // n_runs, psi, A, C, bx, by, group, n_groups, wb, wa,
+                     wgeom, wgrp, alpha_max, always_idx, kmax, low_idx, low_u, low_start, g_lo, g_hi, counts)
+    if n_groups == 1:
+        g_lo[0] = g_lo[1]
+        g_hi[0] = g_hi[1]
+        counts[0] = counts[1]
+    return g_lo, g_hi, counts
+
+
+@numba.njit(cache=True)
+def _fast_phases(q0, q1, psi, A, C, bx, by, group, n_groups, wb, wa, wgeom, wgrp, alpha_max,
+                 always_idx, kmax, low_idx, low_u, low_start, g_lo, g_hi, counts):
+    """Phases ``q0 .. q1 - 1`` of :func:`bounds_kernel_fast`, into its output arrays."""
+    M = A.size
+    S = _SLOTS
     gcount = np.zeros(n_groups + 1, dtype=np.int64)
     for j in range(M):
         gcount[group[j] + 1] += 2
@@ -385,7 +408,7 @@ def bounds_kernel_fast(psi, A, C, bx, by, group, n_groups, wb, wa, wgeom, wgrp, 
     tmp_hi = np.empty(2)
     prev_best = low_start[:n_groups].copy()
     n_always = always_idx.size
-    for q in range(Q):
+    for q in range(q0, q1):
         p = psi[q]
         cq = np.cos(p)
         sq = np.sin(p)
@@ -508,11 +531,6 @@ def bounds_kernel_fast(psi, A, C, bx, by, group, n_groups, wb, wa, wgeom, wgrp, 
         else:
             counts[n_groups, q] = _emit_gaps(c_lo, c_hi, nc_tot, low_all, up_all, g_lo[n_groups, q],
                                              g_hi[n_groups, q], kmax)
-    if n_groups == 1:
-        g_lo[0] = g_lo[1]
-        g_hi[0] = g_hi[1]
-        counts[0] = counts[1]
-    return g_lo, g_hi, counts
 
 
 @numba.njit(cache=True)

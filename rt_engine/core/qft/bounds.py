@@ -324,6 +324,8 @@ def _dominated_translates(specs, omega, A, C, z, group, low):
 
 
 def _bounds_numba(specs, omega, psi, r, dth, p0):
+    import numba
+
     from rt_engine.core.qft._kernel import bounds_kernel_fast
 
     A, C, z, group = _stacked_constraints(specs, omega, r, dth, p0)
@@ -359,7 +361,7 @@ def _bounds_numba(specs, omega, psi, r, dth, p0):
         g_lo, g_hi, counts = bounds_kernel_fast(psi_r, A, C, z.real.copy(), z.imag.copy(), group, len(specs),
                                                 wb, wa, wgeom, wgrp, amax,
                                                 np.flatnonzero(always).astype(np.int64),
-                                                kmax, li, u, low_start)
+                                                kmax, li, u, low_start, numba.get_num_threads())
         need = int(counts.max()) if counts.size else 0
         if need <= kmax:
             break
