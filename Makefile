@@ -2,10 +2,10 @@
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
-# Test processes (pytest-xdist). Four on this 2-core box: much of the suite waits on real
+# Test processes (pytest-xdist). Three on this 2-core box: much of the suite waits on real
 # processes and paced real-time runs rather than computing (one process: 35 min; three:
-# 16.5-21.5 min, using 1.4 of the 2 cores on average).
-TEST_WORKERS ?= 4
+# 16.5-21.5 min, using 1.4 of the 2 cores on average; four gained nothing on a busy box: 28.7).
+TEST_WORKERS ?= 3
 STAMP := $(VENV)/.installed
 
 .PHONY: run test lint venv bench clean system-deps
